@@ -1,0 +1,1 @@
+"""Benchmarks: whole workloads timed in one process, reported as medians and percentiles."""

@@ -1,0 +1,106 @@
+"""The paper's Fig. 12 experiment: solve time of random LPs with 5 … 5000 safe-distance rows.
+
+Random inputs (one LP = one drone): own position uniform in a 20 × 20 × 10 m box
+(x, y ∈ [−10, 10], z ∈ [0, 10]), yaw uniform in (−π, π]; desired position within 2 m of it,
+desired yaw within ±0.5 rad; own and desired velocity uniform in the 3 m/s ball, yaw rates
+uniform in ±0.5 rad/s; the m other drones uniform in a cube centred on the drone with volume
+8·m m³ (about one drone per 8 m³). Velocity-level constraints, d_safe 1 m, a_max 0.2 m/s²,
+no geofence, fresh pose — so the LP has exactly m soft rows unless pruning is on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from showctl.control.backends import get_backend
+from showctl.control.build import build_batch
+from showctl.control.config import ControllerConfig
+from showctl.control.inputs import ControlInputs, SharedStates
+
+
+def _ball(rng: np.random.Generator, radius: float, size: int) -> np.ndarray:
+    d = rng.normal(size=(size, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d * radius * rng.uniform(0, 1, size=(size, 1)) ** (1 / 3)
+
+
+def random_lp_inputs(n_constraints: int, rng: np.random.Generator) -> ControlInputs:
+    """One random LP's inputs as documented in the module docstring."""
+    own = np.array([rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(0, 10)])
+    yaw = rng.uniform(-np.pi, np.pi)
+    pose = np.concatenate([own, [yaw]])
+    desired = np.concatenate([own + _ball(rng, 2.0, 1)[0], [yaw + rng.uniform(-0.5, 0.5)]])
+    vel = np.concatenate([_ball(rng, 3.0, 1)[0], [rng.uniform(-0.5, 0.5)]])
+    dvel = np.concatenate([_ball(rng, 3.0, 1)[0], [rng.uniform(-0.5, 0.5)]])
+    side = (8.0 * n_constraints) ** (1 / 3)
+    peers = own + rng.uniform(-side / 2, side / 2, size=(n_constraints, 3))
+    shared = SharedStates(np.arange(1, n_constraints + 1), peers, np.zeros(n_constraints))
+    return ControlInputs(0.0, np.array([0]), pose[None], vel[None], np.zeros(1), desired[None], dvel[None], shared)
+
+
+BENCH_CONFIG = ControllerConfig(d_safe_m=1.0, a_max_mps2=(0.2, 0.2, 0.2), fence=None)
+
+
+@dataclass
+class LPBenchRow:
+    """Timings for one backend at one size (milliseconds per LP)."""
+
+    backend: str
+    n_constraints: int
+    n_lps: int
+    build_median_ms: float
+    build_p95_ms: float
+    solve_median_ms: float
+    solve_p95_ms: float
+    total_median_ms: float
+    rows_after_pruning: float
+    batched: bool
+    failures: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_lp_bench(
+    sizes: list[int], n_lps: int, backends: list[str], seed: int = 0, prune: bool = False,
+    progress=None,
+) -> list[LPBenchRow]:
+    """Time building and solving ``n_lps`` random LPs per size and backend (same LPs for all).
+
+    Args:
+        progress: optional callable(advance: int) for a progress bar.
+    """
+    out: list[LPBenchRow] = []
+    config = BENCH_CONFIG.model_copy(update={"prune_redundant": prune})
+    for size in sizes:
+        rng = np.random.default_rng(seed + size)
+        inputs = [random_lp_inputs(size, rng) for _ in range(n_lps)]
+        for name in backends:
+            backend = get_backend(name)
+            build_t = np.empty(n_lps)
+            solve_t = np.empty(n_lps)
+            rows = np.empty(n_lps)
+            failures = 0
+            for k, inp in enumerate(inputs):
+                t0 = time.perf_counter()
+                batch, _, _ = build_batch(inp, config)
+                t1 = time.perf_counter()
+                sol = backend.solve_batch(batch)
+                t2 = time.perf_counter()
+                build_t[k], solve_t[k] = t1 - t0, t2 - t1
+                rows[k] = batch.soft_offsets[-1]
+                failures += int(not sol.ok[0])
+                if progress:
+                    progress(1)
+            total = build_t + solve_t
+            out.append(LPBenchRow(
+                backend=name, n_constraints=size, n_lps=n_lps,
+                build_median_ms=float(np.median(build_t) * 1e3), build_p95_ms=float(np.percentile(build_t, 95) * 1e3),
+                solve_median_ms=float(np.median(solve_t) * 1e3), solve_p95_ms=float(np.percentile(solve_t, 95) * 1e3),
+                total_median_ms=float(np.median(total) * 1e3), rows_after_pruning=float(np.mean(rows)),
+                batched=backend.batched, failures=failures,
+            ))
+    return out

@@ -1,0 +1,210 @@
+"""Build the LPs of a batch of drones, vectorized over drones and constraints.
+
+Each drone's LP depends only on its own row of :class:`ControlInputs` and on what the others
+shared — decentralized, even when the batch is built in one call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from showctl.control import rows
+from showctl.control.config import ControllerConfig
+from showctl.control.inputs import ControlInputs
+from showctl.control.problem import LPBatch
+from showctl.records import Active
+
+DENSE_PAIR_LIMIT = 40_000
+"""Up to this many (drone, peer) pairs, candidates are found densely; above it with a k-d tree."""
+
+
+def min_over_box(a: np.ndarray, box_rot: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """min over the hard box of a · v_trans, per row.
+
+    With w = B v (B orthonormal), a·v = (B a)·w, minimized per coordinate at lo or hi.
+
+    Args:
+        a: (R, 3) rows; box_rot: (R, 3, 3); lo, hi: (R, 3).
+    Returns:
+        (R,)
+    """
+    ba = np.einsum("rij,rj->ri", box_rot, a)
+    return np.minimum(ba * lo, ba * hi).sum(axis=1)
+
+
+def _hard_box(inputs: ControlInputs, config: ControllerConfig, pose, vel):
+    """Hard bounds (N, 4) in box coordinates, the box rotations (N, 3, 3) and kinds (N, 4)."""
+    p = config.profile
+    n = inputs.n
+    box_rot = np.zeros((n, 3, 3))
+    box_rot[:, 2, 2] = 1.0
+    lo = np.empty((n, 4))
+    hi = np.empty((n, 4))
+    kind = np.empty((n, 4), dtype=np.int64)
+    if p.command_mode == "attitude":
+        c, s = np.cos(pose[:, 3]), np.sin(pose[:, 3])
+        box_rot[:, 0, 0], box_rot[:, 0, 1] = c, s
+        box_rot[:, 1, 0], box_rot[:, 1, 1] = -s, c
+        w_e = np.einsum("nij,nj->ni", box_rot[:, :2, :2], vel[:, :2])
+        tlo, thi = rows.tilt_velocity_box(
+            w_e, p.max_tilt_rad, p.ka_accel_per_s,
+            np.asarray(p.drag_per_s), np.asarray(p.tilt_gain_mps2),
+        )
+        lo[:, :2], hi[:, :2] = tlo, thi
+        lo[:, 2], hi[:, 2] = -p.max_descent_speed_mps, p.max_climb_speed_mps
+        lo[:, 3], hi[:, 3] = -p.max_yaw_rate_radps, p.max_yaw_rate_radps
+        kind[:] = (int(Active.TILT), int(Active.TILT), int(Active.LIMIT), int(Active.LIMIT))
+    else:
+        box_rot[:, 0, 0] = box_rot[:, 1, 1] = 1.0
+        vmax = np.array([p.max_horizontal_speed_mps, p.max_horizontal_speed_mps,
+                         p.max_climb_speed_mps, p.max_yaw_rate_radps])
+        vmin = np.array([-p.max_horizontal_speed_mps, -p.max_horizontal_speed_mps,
+                         -p.max_descent_speed_mps, -p.max_yaw_rate_radps])
+        blo, bhi = rows.velocity_command_box(vel, vmax, vmin, p.velocity_mode_max_accel_mps2, config.dt_s)
+        lo[:], hi[:] = blo, bhi
+        accel_bound = (blo > vmin) | (bhi < vmax)
+        kind[:] = np.where(accel_bound, int(Active.TILT), int(Active.LIMIT))
+    return box_rot, lo, hi, kind
+
+
+def _candidate_pairs(own_pos, own_ids, shared, radius):
+    """(i, j) index pairs of own drones and shared rows within each drone's radius, self excluded."""
+    n, m = own_pos.shape[0], shared.n
+    if n == 0 or m == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if n * m <= DENSE_PAIR_LIMIT:
+        d = np.linalg.norm(own_pos[:, None, :] - shared.positions_m[None, :, :], axis=2)
+        mask = d <= radius[:, None]
+        i, j = np.nonzero(mask)
+    else:
+        own_tree = cKDTree(own_pos)
+        peer_tree = cKDTree(shared.positions_m)
+        sdm = own_tree.sparse_distance_matrix(peer_tree, float(radius.max()), output_type="ndarray")
+        i, j = sdm["i"].astype(np.int64), sdm["j"].astype(np.int64)
+        keep = sdm["v"] <= radius[i]
+        i, j = i[keep], j[keep]
+    keep = own_ids[i] != shared.ids[j]
+    return i[keep], j[keep]
+
+
+def build_batch(inputs: ControlInputs, config: ControllerConfig) -> tuple[LPBatch, np.ndarray, np.ndarray]:
+    """The LPs of all drones in ``inputs``.
+
+    Args:
+        inputs: one step's inputs for N drones.
+        config: the controller configuration.
+    Returns:
+        (batch, finite, fresh): the LPs; (N,) bool, inputs finite (else the drone needs the
+        braking fallback — its LP is built from zeros and must not be used); (N,) bool, c = 1 in (14).
+    """
+    p = config.profile
+    n = inputs.n
+    finite = (
+        np.isfinite(inputs.pose).all(axis=1)
+        & np.isfinite(inputs.velocity).all(axis=1)
+        & np.isfinite(inputs.desired_pose).all(axis=1)
+        & np.isfinite(inputs.desired_velocity).all(axis=1)
+    )
+    pose = np.where(finite[:, None], inputs.pose, 0.0)
+    vel = np.where(finite[:, None], inputs.velocity, 0.0)
+    dpose = np.where(finite[:, None], inputs.desired_pose, 0.0)
+    dvel = np.where(finite[:, None], inputs.desired_velocity, 0.0)
+    age = inputs.t_s - inputs.pose_stamp_s
+    with np.errstate(invalid="ignore"):
+        fresh = np.isfinite(age) & (age <= config.localization_timeout_s)
+
+    v_pid = rows.pid_velocity(pose, vel, dpose, dvel, p.kp_position_per_s, p.kd_velocity, config.feedforward)
+    box_rot, lo, hi, kind = _hard_box(inputs, config, pose, vel)
+
+    gate = np.asarray(p.gate_bound_M, dtype=float)
+    lo_f, hi_f = np.maximum(lo, -gate), np.minimum(hi, gate)
+    pin = np.clip(0.0, lo, hi)
+    lo = np.where(fresh[:, None], lo_f, pin)
+    hi = np.where(fresh[:, None], hi_f, pin)
+
+    a_max = np.asarray(config.a_max_mps2, dtype=float)
+    own_pos = pose[:, :3]
+    # Farthest any feasible v can move along any direction: a bound for exact pruning.
+    vcap = np.sqrt((np.maximum(np.abs(lo[:, :3]), np.abs(hi[:, :3])) ** 2).sum(axis=1))
+
+    parts_owner, parts_a, parts_b, parts_kind, parts_ref = [], [], [], [], []
+
+    # --- peers: safe distance (7)–(13) -------------------------------------------------------
+    shared = inputs.shared
+    margin_max = 0.0 if shared.margin_m is None or shared.n == 0 else float(np.max(shared.margin_m))
+    d_reach = config.d_safe_m + margin_max
+    if config.prune_redundant:
+        if config.safety_model == "velocity":
+            radius = d_reach + vcap**2 / (2 * a_max.min()) + vcap * config.dt_s + a_max.sum() * config.dt_s**2
+        else:
+            radius = d_reach + vcap * config.dt_s
+        radius = radius + 1e-6
+    else:
+        radius = np.full(n, np.inf)
+    i, j = _candidate_pairs(own_pos, inputs.ids, shared, radius)
+    n_candidates = np.bincount(i, minlength=n)
+    if i.size:
+        diff = own_pos[i] - shared.positions_m[j]
+        dist = np.linalg.norm(diff, axis=1)
+        coincident = dist < 1e-9
+        normals = diff / np.where(coincident, 1.0, dist)[:, None]
+        normals[coincident] = (0.0, 0.0, 1.0)
+        d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
+        if config.safety_model == "velocity":
+            a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s)
+        else:
+            a, b = rows.safe_distance_position_rows(normals, dist, d_safe, config.dt_s)
+        parts_owner.append(i)
+        parts_a.append(a)
+        parts_b.append(b)
+        parts_kind.append(np.full(i.size, int(Active.PEER)))
+        parts_ref.append(shared.ids[j])
+
+    # --- geofence (Sec. IV-C) ----------------------------------------------------------------
+    if config.fence is not None:
+        pn, po = config.fence.planes()
+        d = own_pos @ pn.T - po  # (N, 6), positive inside
+        use = np.ones((n, 6), dtype=bool)
+        low = np.minimum(pose[:, 2], dpose[:, 2]) - config.ground_z_m < config.floor_release_height_m
+        use[:, 4] = ~low  # the ground is not a fence: the floor is left out near it
+        owner, plane = np.nonzero(use)
+        normals = pn[plane]
+        dist = d[owner, plane]
+        if config.safety_model == "velocity":
+            a, b = rows.safe_distance_velocity_rows(normals, dist, 0.0, a_max, p.kp_push_per_s, config.dt_s)
+        else:
+            a, b = rows.safe_distance_position_rows(normals, dist, 0.0, config.dt_s)
+        parts_owner.append(owner)
+        parts_a.append(a)
+        parts_b.append(b)
+        parts_kind.append(np.full(owner.size, int(Active.FENCE)))
+        parts_ref.append(plane.astype(np.int64))
+        n_candidates = n_candidates + use.sum(axis=1)
+
+    if parts_owner:
+        owner = np.concatenate(parts_owner)
+        a = np.concatenate(parts_a)
+        b = np.concatenate(parts_b)
+        skind = np.concatenate(parts_kind)
+        sref = np.concatenate(parts_ref)
+        if config.prune_redundant and owner.size:
+            # Exact: a row that every v in the hard box satisfies can never bind or need slack.
+            keep = min_over_box(a, box_rot[owner], lo[owner, :3], hi[owner, :3]) < b
+            owner, a, b, skind, sref = owner[keep], a[keep], b[keep], skind[keep], sref[keep]
+        order = np.argsort(owner, kind="stable")
+        owner, a, b, skind, sref = owner[order], a[order], b[order], skind[order], sref[order]
+    else:
+        owner = np.zeros(0, np.int64)
+        a = np.zeros((0, 3))
+        b = np.zeros(0)
+        skind = np.zeros(0, np.int64)
+        sref = np.zeros(0, np.int64)
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int64)
+
+    batch = LPBatch(
+        v_pid=v_pid, omega=config.omega, box_rot=box_rot, lo=lo, hi=hi, box_kind=kind,
+        gated=~fresh, soft_a=a, soft_b=b, soft_kind=skind, soft_ref=sref, soft_offsets=offsets,
+        n_candidates=n_candidates,
+    )
+    return batch, finite, fresh

@@ -1,0 +1,68 @@
+"""Controller configuration: what one drone's LP is built from, besides its inputs."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from showctl.platform import PlatformProfile
+from showctl.stage import Geofence, Stage
+
+Vec3 = tuple[float, float, float]
+
+
+class ControllerConfig(BaseModel):
+    """Parameters of the per-drone LP (lp-controller.md).
+
+    The same configuration serves every drone of a show; each drone's LP depends only on its own
+    inputs and what the others shared.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+
+    profile: PlatformProfile = Field(default_factory=PlatformProfile)
+    """Limits, gains and dynamic model (eq. 3, 11, 14, 16–20)."""
+    safety_model: Literal["velocity", "position"] = "velocity"
+    """Safe distance and geofence at position level (7–9) or velocity level (10–13)."""
+    d_safe_m: float = Field(default=1.1, gt=0)
+    """The controller's safe distance (min separation + inflation)."""
+    a_max_mps2: Vec3 = (0.2, 0.2, 0.2)
+    """a_max of eq. 10."""
+    omega: float = Field(default=1000.0, gt=0)
+    """Weight ω of the slacks in the objective (eq. 9, 13)."""
+    localization_timeout_s: float = Field(default=0.2, gt=0)
+    """c = 0 in eq. 14 when the pose is older than this."""
+    dt_s: float = Field(default=1.0 / 40.0, gt=0)
+    """Control period Δt (the paper runs at 40 Hz)."""
+    feedforward: bool = True
+    """v_pid = v_d + K_P e + K_D ė (showctl's default) instead of the paper's K_P e + K_D ė."""
+    fence: Geofence | None = None
+    """The inner fence the controller works against; None = no geofence constraints."""
+    ground_z_m: float = 0.0
+    floor_release_height_m: float = Field(default=1.0, ge=0)
+    """The fence floor is left out while the drone or its setpoint is below ground + this."""
+    prune_redundant: bool = True
+    """Drop safe-distance rows that no feasible v can violate (exact; see rows.closing_speed_bound)."""
+
+    @model_validator(mode="after")
+    def _check(self) -> ControllerConfig:
+        if any(not math.isfinite(a) or a <= 0 for a in self.a_max_mps2):
+            raise ValueError("a_max must be positive and finite")
+        return self
+
+    @staticmethod
+    def from_stage(stage: Stage, profile: PlatformProfile, **overrides: Any) -> ControllerConfig:
+        """The configuration a show's stage implies (d_safe, a_max, inner fence, floor band)."""
+        base: dict[str, Any] = dict(
+            profile=profile,
+            safety_model=stage.safety_model,
+            d_safe_m=stage.d_safe_m,
+            a_max_mps2=stage.a_max_mps2,
+            fence=stage.inner_fence,
+            ground_z_m=stage.ground_z_m,
+            floor_release_height_m=stage.floor_release_height_m,
+        )
+        base.update(overrides)
+        return ControllerConfig(**base)

@@ -1,0 +1,127 @@
+"""Inputs of one control step for a batch of drones, and what the other drones shared."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from showctl.errors import ShapeError
+
+
+@dataclass(frozen=True)
+class SharedStates:
+    """What the drones shared with each other (the paper shares positions only).
+
+    Attributes:
+        ids: (M,) integer ids of the sharing drones (the runner uses the drone index).
+        positions_m: (M, 3) last shared positions.
+        stamps_s: (M,) show time each position was measured.
+        velocities_mps: (M, 3) shared velocities, or None (the paper's model does not use them).
+        margin_m: (M,) extra distance to keep from each peer (for example a margin that grows
+            with the age of a silent peer's last message), or None for none.
+    """
+
+    ids: np.ndarray
+    positions_m: np.ndarray
+    stamps_s: np.ndarray
+    velocities_mps: np.ndarray | None = None
+    margin_m: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
+        m = ids.size
+        pos = np.asarray(self.positions_m, dtype=float)
+        if pos.shape != (m, 3):
+            raise ShapeError(f"shared positions must be ({m}, 3), got {pos.shape}")
+        stamps = np.asarray(self.stamps_s, dtype=float)
+        if stamps.shape != (m,):
+            raise ShapeError(f"shared stamps must be ({m},), got {stamps.shape}")
+        object.__setattr__(self, "ids", ids)
+        object.__setattr__(self, "positions_m", pos)
+        object.__setattr__(self, "stamps_s", stamps)
+        if self.velocities_mps is not None:
+            vel = np.asarray(self.velocities_mps, dtype=float)
+            if vel.shape != (m, 3):
+                raise ShapeError(f"shared velocities must be ({m}, 3), got {vel.shape}")
+            object.__setattr__(self, "velocities_mps", vel)
+        if self.margin_m is not None:
+            mar = np.asarray(self.margin_m, dtype=float)
+            if mar.shape != (m,):
+                raise ShapeError(f"shared margins must be ({m},), got {mar.shape}")
+            object.__setattr__(self, "margin_m", mar)
+
+    @property
+    def n(self) -> int:
+        return int(self.ids.size)
+
+    @staticmethod
+    def empty() -> SharedStates:
+        return SharedStates(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+
+
+@dataclass(frozen=True)
+class ControlInputs:
+    """One control step's inputs for N drones (each drone's LP uses only its own row and `shared`).
+
+    Attributes:
+        t_s: show time of the step.
+        ids: (N,) ids of these drones (rows of `shared` with the same id are the drone itself and
+            are left out of its LP).
+        pose: (N, 4) estimated pose x_e = [x y z ψ] (m, rad).
+        velocity: (N, 4) estimated velocity v_e = [ẋ ẏ ż ψ̇] (m/s, rad/s).
+        pose_stamp_s: (N,) show time the pose was measured (localization's own timestamp).
+        desired_pose: (N, 4) x_d from the trajectory.
+        desired_velocity: (N, 4) v_d = ẋ_d, exact.
+        shared: positions the other drones shared.
+    """
+
+    t_s: float
+    ids: np.ndarray
+    pose: np.ndarray
+    velocity: np.ndarray
+    pose_stamp_s: np.ndarray
+    desired_pose: np.ndarray
+    desired_velocity: np.ndarray
+    shared: SharedStates
+
+    def __post_init__(self) -> None:
+        ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
+        n = ids.size
+        object.__setattr__(self, "ids", ids)
+        for name, shape in (
+            ("pose", (n, 4)),
+            ("velocity", (n, 4)),
+            ("pose_stamp_s", (n,)),
+            ("desired_pose", (n, 4)),
+            ("desired_velocity", (n, 4)),
+        ):
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != shape:
+                raise ShapeError(f"{name} must have shape {shape} for {n} drones, got {arr.shape}")
+            object.__setattr__(self, name, arr)
+        if not isinstance(self.shared, SharedStates):
+            raise ShapeError("shared must be a SharedStates")
+
+    @property
+    def n(self) -> int:
+        return int(self.ids.size)
+
+    @staticmethod
+    def for_single(
+        pose, velocity, desired_pose, desired_velocity, peers_m=None, t_s: float = 0.0,
+        pose_age_s: float = 0.0,
+    ) -> ControlInputs:
+        """Convenience: one drone (id 0) with peers (ids 1..) given as an (m, 3) array."""
+        peers = np.zeros((0, 3)) if peers_m is None else np.asarray(peers_m, float).reshape(-1, 3)
+        shared = SharedStates(np.arange(1, peers.shape[0] + 1), peers, np.full(peers.shape[0], t_s))
+        return ControlInputs(
+            t_s=t_s,
+            ids=np.array([0]),
+            pose=np.asarray(pose, float).reshape(1, 4),
+            velocity=np.asarray(velocity, float).reshape(1, 4),
+            pose_stamp_s=np.array([t_s - pose_age_s]),
+            desired_pose=np.asarray(desired_pose, float).reshape(1, 4),
+            desired_velocity=np.asarray(desired_velocity, float).reshape(1, 4),
+            shared=shared,
+        )

@@ -1,0 +1,274 @@
+"""Pure functions that build the rows of each constraint family of the per-drone LP.
+
+Equation numbers are the paper's (Dancing UAVs, ICUAS 2017, Section IV); the model with the
+decisions taken where the paper is ambiguous is ``shared/design/lp-controller.md``.
+
+Decision variables: v = [ẋ ẏ ż ψ̇] (world frame), Δv (4), one slack ε_j ≥ 0 per soft row.
+Soft rows are written in one form, ``a_j · v_trans + ε_j ≥ b_j``:
+
+* velocity level (13): −v·n̂ ≤ v_next + ε  ⇔  n̂·v + ε ≥ −v_next   (a = n̂, b = −v_next, m/s)
+* position level (9):  (p_e + Δt v − p_i)·n̂ ≥ d_safe − ε  ⇔  Δt n̂·v + ε ≥ d_safe − d   (m)
+
+Hard limits are box bounds on linear functions of v (``lo ≤ rows @ v ≤ hi``) and column bounds.
+The command u = [tilt_fwd, tilt_left, ż, ψ̇] (15) is eliminated: ż and ψ̇ are v's own, and the
+tilt is an affine function of v_h through (17)–(20), so the tilt bounds (16) become a box on the
+body-frame horizontal velocity w = R(ψ_e)ᵀ v_h.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to (−π, π]."""
+    a = np.asarray(a, dtype=float)
+    w = np.mod(a + np.pi, 2 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)
+
+
+def pid_velocity(
+    pose: np.ndarray,
+    velocity: np.ndarray,
+    desired_pose: np.ndarray,
+    desired_velocity: np.ndarray,
+    kp_per_s: float,
+    kd: float,
+    feedforward: bool,
+) -> np.ndarray:
+    """v_pid of eq. (3), with the optional feed-forward term (lp-controller.md Decision).
+
+    v_pid = [v_d +] K_P (x_d − x_e) + K_D (v_d − v_e), the yaw error wrapped to (−π, π].
+
+    Args:
+        pose, desired_pose: (..., 4) [x y z ψ] in m and rad.
+        velocity, desired_velocity: (..., 4) [ẋ ẏ ż ψ̇] in m/s and rad/s.
+    Returns:
+        (..., 4) m/s and rad/s.
+    """
+    err = np.asarray(desired_pose, float) - np.asarray(pose, float)
+    err = err.copy()
+    err[..., 3] = wrap_angle(err[..., 3])
+    v = kp_per_s * err + kd * (np.asarray(desired_velocity, float) - np.asarray(velocity, float))
+    if feedforward:
+        v = v + desired_velocity
+    return v
+
+
+def deceleration_along(normals: np.ndarray, a_max_mps2: np.ndarray) -> np.ndarray:
+    """a_de of eq. (10): a_max · |n̂|, the braking acceleration available along each normal.
+
+    Args:
+        normals: (m, 3) unit normals.
+        a_max_mps2: (3,).
+    Returns:
+        (m,) m/s².
+    """
+    return np.abs(normals) @ np.asarray(a_max_mps2, dtype=float)
+
+
+def velocity_level_bound(
+    distance_m: np.ndarray,
+    d_safe_m: float | np.ndarray,
+    a_de_mps2: np.ndarray,
+    kp_push_per_s: float,
+    dt_s: float,
+) -> np.ndarray:
+    """v_next of eqs. (11)–(12): the largest allowed closing speed in the next step.
+
+    v_max = sqrt(2 a_de (d − d_safe)) if d ≥ d_safe, else k_p (d − d_safe) (negative: push away);
+    v_next = v_max − a_de Δt.
+
+    Returns:
+        (m,) m/s.
+    """
+    gap = np.asarray(distance_m, float) - d_safe_m
+    v_max = np.where(gap >= 0, np.sqrt(2.0 * a_de_mps2 * np.maximum(gap, 0.0)), kp_push_per_s * gap)
+    return v_max - a_de_mps2 * dt_s
+
+
+def peer_geometry(
+    own_position_m: np.ndarray, peer_positions_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals n̂ = (p_e − p_i)/|p_e − p_i| and distances d (eqs. 8, 10).
+
+    A peer at exactly the same position gets the normal +z (a defined, upward push-away) rather
+    than NaN.
+
+    Args:
+        own_position_m: (3,).
+        peer_positions_m: (m, 3).
+    Returns:
+        normals (m, 3), distances (m,).
+    """
+    n = np.asarray(own_position_m, float)[None, :] - np.asarray(peer_positions_m, float)
+    d = np.linalg.norm(n, axis=1)
+    coincident = d < 1e-9
+    safe_d = np.where(coincident, 1.0, d)
+    normals = n / safe_d[:, None]
+    if np.any(coincident):
+        normals[coincident] = (0.0, 0.0, 1.0)
+    return normals, d
+
+
+def safe_distance_velocity_rows(
+    normals: np.ndarray,
+    distances_m: np.ndarray,
+    d_safe_m: float | np.ndarray,
+    a_max_mps2: np.ndarray,
+    kp_push_per_s: float,
+    dt_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity-level safe distance, eqs. (10)–(13), as rows ``a · v_trans + ε ≥ b``.
+
+    Args:
+        normals: (m, 3) unit normals pointing from each obstacle to the drone.
+        distances_m: (m,) current distances (for a fence plane: signed distance, d_safe 0).
+    Returns:
+        a (m, 3) = n̂, b (m,) = −v_next (m/s).
+    """
+    a_de = deceleration_along(normals, a_max_mps2)
+    v_next = velocity_level_bound(distances_m, d_safe_m, a_de, kp_push_per_s, dt_s)
+    return np.array(normals, dtype=float), -v_next
+
+
+def safe_distance_position_rows(
+    normals: np.ndarray, distances_m: np.ndarray, d_safe_m: float | np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position-level safe distance, eqs. (7)–(9), as rows ``a · v_trans + ε ≥ b``.
+
+    (p_e + Δt v − p_i)·n̂ ≥ d_safe − ε, and (p_e − p_i)·n̂ = d, so Δt n̂·v + ε ≥ d_safe − d.
+
+    Returns:
+        a (m, 3) = Δt n̂ (s), b (m,) = d_safe − d (m).
+    """
+    return dt_s * np.asarray(normals, float), d_safe_m - np.asarray(distances_m, float)
+
+
+def geofence_geometry(
+    own_position_m: np.ndarray, plane_normals: np.ndarray, plane_offsets_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inward normals and signed distances (positive inside) to the fence planes (Sec. IV-C).
+
+    Args:
+        own_position_m: (3,).
+        plane_normals: (6, 3) inward unit normals; plane_offsets_m: (6,) with n̂·p − offset = d.
+    """
+    d = np.asarray(plane_normals, float) @ np.asarray(own_position_m, float) - plane_offsets_m
+    return np.asarray(plane_normals, float), d
+
+
+def body_rotation_rows(yaw_rad: float) -> np.ndarray:
+    """Rows mapping world v to body-frame horizontal velocity w = R(ψ)ᵀ v_h (eqs. 18–19).
+
+    Returns:
+        (2, 4): w_fwd = cos ψ ẋ + sin ψ ẏ, w_left = −sin ψ ẋ + cos ψ ẏ.
+    """
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, s, 0.0, 0.0], [-s, c, 0.0, 0.0]])
+
+
+def tilt_velocity_box(
+    body_velocity_mps: np.ndarray,
+    max_tilt_rad: float,
+    ka_per_s: float,
+    drag_per_s: np.ndarray,
+    tilt_gain_mps2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The tilt limits (16) through (17)–(20) as a box on the next body-frame velocity w.
+
+    tilt = (K_a (w − w_e) + k ∘ w_e) / G  (b_a_h = K_a (w − w_e) by (17)–(18); (20) with drag
+    opposing motion: b_a_h = −k ∘ w_e + G ∘ tilt). |tilt| ≤ T gives
+    w ∈ [w_e + (−T G − k w_e)/K_a, w_e + (T G − k w_e)/K_a] per body axis.
+
+    Args:
+        body_velocity_mps: (2,) current body-frame velocity w_e = R(ψ_e)ᵀ v_e,h.
+    Returns:
+        lo (2,), hi (2,) in m/s.
+    """
+    we = np.asarray(body_velocity_mps, float)
+    k = np.asarray(drag_per_s, float)
+    g = np.asarray(tilt_gain_mps2, float)
+    lo = we + (-max_tilt_rad * g - k * we) / ka_per_s
+    hi = we + (max_tilt_rad * g - k * we) / ka_per_s
+    return lo, hi
+
+
+def tilt_from_velocity(
+    body_velocity_next_mps: np.ndarray,
+    body_velocity_mps: np.ndarray,
+    ka_per_s: float,
+    drag_per_s: np.ndarray,
+    tilt_gain_mps2: np.ndarray,
+) -> np.ndarray:
+    """[tilt_fwd, tilt_left] (rad) that (17)–(20) need to reach w from w_e: (K_a (w − w_e) + k w_e)/G.
+
+    Args:
+        body_velocity_next_mps, body_velocity_mps: (..., 2).
+    """
+    w = np.asarray(body_velocity_next_mps, float)
+    we = np.asarray(body_velocity_mps, float)
+    return (ka_per_s * (w - we) + np.asarray(drag_per_s) * we) / np.asarray(tilt_gain_mps2)
+
+
+def velocity_command_box(
+    velocity_mps: np.ndarray,
+    max_velocity_mps: np.ndarray,
+    min_velocity_mps: np.ndarray,
+    max_accel_mps2: float,
+    dt_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds for platforms that take velocity setpoints (lp-controller.md Decision).
+
+    The platform's velocity bounds and |v − v_e| ≤ a·Δt per axis. The acceleration box is centred
+    on v_e clipped into the velocity bounds, so the two always intersect (a drone pushed beyond its
+    limits by wind is brought back at the acceleration limit).
+
+    Args:
+        velocity_mps: (4,) v_e; max_velocity_mps, min_velocity_mps: (4,) with min < 0 < max.
+    Returns:
+        lo (4,), hi (4,).
+    """
+    centre = np.clip(velocity_mps, min_velocity_mps, max_velocity_mps)
+    step = max_accel_mps2 * dt_s
+    lo = np.maximum(min_velocity_mps, centre - step)
+    hi = np.minimum(max_velocity_mps, centre + step)
+    return lo, hi
+
+
+def localization_gate(
+    fresh: bool, gate_bound: np.ndarray, hard_lo: np.ndarray, hard_hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (14), −cM ≤ v ≤ cM, made always feasible (lp-controller.md Decision).
+
+    With c = 1 the bound is ±M. With c = 0 the paper demands v = 0, which the tilt limits may
+    forbid for a fast drone; the gate then pins v to the point of the hard box nearest to zero —
+    the strongest braking the limits allow — so "hover" means "brake as hard as allowed, then
+    hold". The box is expressed in the coordinates of ``hard_lo``/``hard_hi`` (for attitude
+    platforms the horizontal axes are body axes; v = 0 is the same point in either frame).
+
+    Returns:
+        the gated lo, hi (same shape as hard_lo).
+    """
+    if fresh:
+        return np.maximum(hard_lo, -gate_bound), np.minimum(hard_hi, gate_bound)
+    pin = np.clip(0.0, hard_lo, hard_hi)
+    return pin.copy(), pin.copy()
+
+
+def closing_speed_bound(
+    normals: np.ndarray, box_rows: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray
+) -> np.ndarray:
+    """The largest −n̂·v_trans any v in the hard box can reach, per normal (for exact pruning).
+
+    The hard box is ``box_lo ≤ box_rows @ v ≤ box_hi`` with box_rows an orthonormal map of the
+    horizontal axes (rotation) and the identity on z; so −n̂·v = −(Bn̂)·(Bv) and its maximum over
+    the box is Σ_k max(−(Bn̂)_k lo_k, −(Bn̂)_k hi_k).
+
+    Args:
+        normals: (m, 3); box_rows: (3, 3) orthonormal; box_lo, box_hi: (3,).
+    Returns:
+        (m,) m/s.
+    """
+    bn = normals @ box_rows.T  # components of n̂ in the box's coordinates
+    return np.maximum(-bn * box_lo, -bn * box_hi).sum(axis=1)
