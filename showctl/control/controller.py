@@ -17,7 +17,7 @@ from showctl.control.build import build_batch
 from showctl.control.config import ControllerConfig
 from showctl.control.fallback import braking_command
 from showctl.control.inputs import ControlInputs
-from showctl.control.problem import LPBatch, active_flags
+from showctl.control.problem import ACTIVE_TOL, LPBatch
 from showctl.records import Active, LPStatus
 
 FEASIBILITY_TOL = 1e-6
@@ -131,32 +131,43 @@ class LPController:
 
         todo = np.flatnonzero(finite)
         t1 = time.perf_counter()
+        ok_all = np.zeros(n, dtype=bool)
+        v_all = np.full((n, 4), np.nan)
+        st_all: list[str] = [""] * n
         if todo.size:
             sub = batch if todo.size == n else batch.subset(todo)
             try:
                 sol = self.backend.solve_batch(sub)
-                ok, v, st, times = sol.ok, sol.v, sol.status, sol.solve_time_s
+                ok_all[todo], v_all[todo], times = sol.ok, sol.v, sol.solve_time_s
+                for k, i in enumerate(todo):
+                    st_all[i] = sol.status[k]
             except Exception as exc:  # never let a solver failure take the fleet down
-                ok = np.zeros(todo.size, bool)
-                v = np.full((todo.size, 4), np.nan)
-                st = [f"error: {exc}"] * todo.size
                 times = np.zeros(todo.size)
-            for k, i in enumerate(todo):
-                solve_times[i] = times[k]
-                if not ok[k] or not np.isfinite(v[k]).all():
-                    status[i] = int(LPStatus.FALLBACK_SOLVER_ERROR if str(st[k]).startswith("error")
-                                    else LPStatus.FALLBACK_NOT_OPTIMAL)
-                    reasons[i] = f"solver: {st[k]}"
-                    continue
-                p = batch.problem(i)
-                viol = p.hard_violation(v[k])
-                if viol > FEASIBILITY_TOL:
-                    status[i] = int(LPStatus.FALLBACK_NOT_OPTIMAL)
-                    reasons[i] = f"solver returned a point {viol:.2e} outside the hard limits"
-                    continue
-                velocity[i] = v[k]
-                objective[i] = p.objective(v[k])
+                for i in todo:
+                    st_all[i] = f"error: {exc}"
+            solve_times[todo] = times
         solve_total = time.perf_counter() - t1
+
+        # Judge every solution by the problem itself, not by the backend's word.
+        owner = np.repeat(np.arange(n), np.diff(batch.soft_offsets))
+        v_safe = np.where(np.isfinite(v_all), v_all, 0.0)
+        bv = np.concatenate([np.einsum("nkj,nj->nk", batch.box_rot, v_safe[:, :3]), v_safe[:, 3:4]], axis=1)
+        viol = np.maximum(np.max(batch.lo - bv, axis=1), np.max(bv - batch.hi, axis=1)).clip(min=0.0)
+        good = finite & ok_all & np.isfinite(v_all).all(axis=1) & (viol <= FEASIBILITY_TOL)
+        for i in np.flatnonzero(finite & ~good):
+            if not ok_all[i] or not np.isfinite(v_all[i]).all():
+                status[i] = int(LPStatus.FALLBACK_SOLVER_ERROR if st_all[i].startswith("error")
+                                else LPStatus.FALLBACK_NOT_OPTIMAL)
+                reasons[i] = f"solver: {st_all[i]}"
+            else:
+                status[i] = int(LPStatus.FALLBACK_NOT_OPTIMAL)
+                reasons[i] = f"solver returned a point {viol[i]:.2e} outside the hard limits"
+        velocity[good] = v_all[good]
+        residual = np.einsum("rj,rj->r", batch.soft_a, velocity[owner, :3]) - batch.soft_b
+        slack = np.maximum(-residual, 0.0)
+        slack_sum = np.bincount(owner, weights=slack, minlength=n)
+        objective[good] = (np.abs(velocity - batch.v_pid).sum(axis=1) + batch.omega * slack_sum)[good]
+
         bad = np.flatnonzero(~finite)
         status[bad] = int(LPStatus.FALLBACK_NONFINITE_INPUT)
         for i in bad:
@@ -179,15 +190,17 @@ class LPController:
             command[fb] = braking_command(inputs.pose[fb], inputs.velocity[fb], prof)
             velocity[fb] = 0.0
 
-        active = np.zeros(n, dtype=np.int64)
-        max_slack = np.zeros(n)
-        counts = np.diff(batch.soft_offsets)
-        for i in np.flatnonzero(opt):
-            p = batch.problem(i)
-            active[i] = active_flags(p, velocity[i])
-            if p.n_soft:
-                max_slack[i] = float(p.slacks(velocity[i]).max())
+        # Active families, vectorized: box axes at a bound, soft rows tight or violated.
+        bv = np.concatenate([np.einsum("nkj,nj->nk", batch.box_rot, velocity[:, :3]), velocity[:, 3:4]], axis=1)
+        at = (bv <= batch.lo + ACTIVE_TOL) | (bv >= batch.hi - ACTIVE_TOL)
+        active = np.bitwise_or.reduce(np.where(at, batch.box_kind, 0), axis=1).astype(np.int64)
+        tight = (residual <= ACTIVE_TOL) & opt[owner]
+        np.bitwise_or.at(active, owner[tight], batch.soft_kind[tight])
+        active[~opt] = 0
         active[~fresh] |= int(Active.GATE)
+        max_slack = np.zeros(n)
+        np.maximum.at(max_slack, owner, np.where(opt[owner], slack, 0.0))
+        counts = np.diff(batch.soft_offsets)
 
         per_drone_build = build_s / max(n, 1)
         return StepResult(

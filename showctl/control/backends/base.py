@@ -126,6 +126,8 @@ BACKENDS: dict[str, BackendSpec] = {
                          "pip install highspy", "HiGHS dual simplex through highspy, one reused model"),
     "scipy": BackendSpec("showctl.control.backends.scipy_lp", "ScipyBackend", "scipy",
                          "pip install scipy", "scipy.optimize.linprog(method='highs'), the reference"),
+    "vertex": BackendSpec("showctl.control.backends.vertex", "VertexBackend", None,
+                          "", "exact vertex enumeration for this LP's 3-D structure, batched over drones"),
     "clp": BackendSpec("showctl.control.backends.clp", "ClpBackend", "cylp",
                        "pip install 'showctl[clp]'  (cylp, the paper's open-source solver CLP)",
                        "COIN-OR CLP dual simplex through cylp"),
