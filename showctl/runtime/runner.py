@@ -1,0 +1,298 @@
+"""The closed loop: play a compiled show on a fleet with one LP controller per drone.
+
+Each tick (Δt = 1/40 s by default)::
+
+    fleet.advance_to(t); state = fleet.read_state(t)       # what has arrived, with its stamps
+    pose = predict(state.pose → t)                          # localization, age kept
+    x_d, v_d = trajectory(t)                                # exact derivatives
+    shared = bus.snapshot(t)                                # what the others shared (pos + vel)
+    result = controller.step(...)                           # one LP per drone, decentralized
+    fleet.send(t, result.command); bus.publish(...)
+    → one TickRecord for all drones, events, the running summary
+
+Each controller sees only what it would see in flight: its own estimated state and the shared
+states with their ages. The ground truth (simulator) is used only to judge and record.
+Take-off and landing are flown by the controllers (the fence floor is released near the ground);
+the last centimetres of a landing are handed to the autopilot.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from showctl.compiled import CompiledShow
+from showctl.control import ControlInputs, LPController
+from showctl.fleet.base import Fleet
+from showctl.localization import predict_poses
+from showctl.records import DroneMode, Event, EventKind, LPStatus, TickRecord
+from showctl.runtime.bus import InProcessBus
+from showctl.runtime.clock import FastClock
+from showctl.runtime.summary import RunSummary, SummaryAccumulator
+
+
+@dataclass
+class RunOptions:
+    """How the loop runs.
+
+    Attributes:
+        dt_s: control period.
+        settle_s: how long after the show's end to wait for every drone to land.
+        handover_height_m: below this height, at the end of its trajectory, a drone's landing is
+            handed to the autopilot (a steady descent until ground contact).
+        handover_descent_mps: the autopilot's final descent speed.
+        start_s / end_s: the part of the show to run (end_s None = to the end).
+    """
+
+    dt_s: float = 1.0 / 40.0
+    settle_s: float = 8.0
+    handover_height_m: float = 0.08
+    handover_descent_mps: float = 0.3
+    start_s: float = 0.0
+    end_s: float | None = None
+
+
+@dataclass
+class OperatorCommands:
+    """Operator actions the loop applies at the next tick (fly's dashboard fills these)."""
+
+    hold_all: bool = False
+    land_all: bool = False
+    hold: set[int] = field(default_factory=set)
+    land: set[int] = field(default_factory=set)
+
+
+class ShowRunner:
+    """Runs a compiled show on a fleet.
+
+    Args:
+        show: the compiled show.
+        fleet: the drones (simulated or real), in show order.
+        controller: the LP controller (its config sets d_safe, fence, model).
+        options: loop options.
+        clock: FastClock (rehearsal) or RealTimeClock (fly).
+    """
+
+    def __init__(self, show: CompiledShow, fleet: Fleet, controller: LPController,
+                 options: RunOptions | None = None, clock=None) -> None:
+        if fleet.n_drones != show.n_drones:
+            from showctl.errors import FleetError
+
+            raise FleetError(f"the fleet has {fleet.n_drones} drones, the show {show.n_drones}",
+                             hint="give one fleet entry per drone of the show")
+        self.show = show
+        self.fleet = fleet
+        self.controller = controller
+        self.options = options or RunOptions()
+        self.clock = clock or FastClock()
+        n = show.n_drones
+        self.bus = InProcessBus(n, peer_max_speed_mps=show.profile.max_horizontal_speed_mps,
+                                silent_after_s=controller.config.localization_timeout_s)
+        self.mode = np.full(n, int(DroneMode.SHOW), dtype=np.int64)
+        self.events: list[Event] = []
+        self.operator = OperatorCommands()
+        self._hold_pose = np.full((n, 4), np.nan)
+        self._was_fresh = np.ones(n, dtype=bool)
+        self._in_violation: set[tuple[int, int]] = set()
+        self._in_dsafe: set[tuple[int, int]] = set()
+        self._outside = np.zeros(n, dtype=bool)
+        stage = show.stage
+        self._summary = SummaryAccumulator(list(show.drone_names), stage.min_separation_m, stage.d_safe_m)
+        self._traj_end = np.array([t.end_s for t in show.trajectories.trajectories])
+        self.summary: RunSummary | None = None
+
+    # ------------------------------------------------------------------------------------------
+    def _event(self, t_s: float, kind: EventKind, drones=(), message: str = "", value=float("nan"),
+               limit=float("nan"), **data) -> None:
+        self.events.append(Event(t_s, kind, tuple(int(d) for d in drones), message, float(value), float(limit), data))
+
+    def _safety(self, t_s: float, pos: np.ndarray) -> tuple[np.ndarray, tuple[float, int, int] | None]:
+        """Nearest-neighbour distance per drone, the closest pair, and separation events."""
+        n = pos.shape[0]
+        stage = self.show.stage
+        names = self.show.drone_names
+        if n < 2 or not np.isfinite(pos).all():
+            return np.full(n, np.inf), None
+        tree = cKDTree(pos)
+        d, j = tree.query(pos, k=2)
+        nearest = d[:, 1]
+        i_min = int(np.argmin(nearest))
+        pair = (float(nearest[i_min]), min(i_min, int(j[i_min, 1])), max(i_min, int(j[i_min, 1])))
+        close = tree.query_pairs(stage.d_safe_m, output_type="ndarray")
+        now_dsafe, now_viol = set(), set()
+        for a, b in close:
+            dist = float(np.linalg.norm(pos[a] - pos[b]))
+            key = (int(a), int(b))
+            if dist < stage.d_safe_m:
+                now_dsafe.add(key)
+                if key not in self._in_dsafe:
+                    self._event(t_s, EventKind.D_SAFE_VIOLATION, key,
+                                f"{names[a]}–{names[b]} {dist:.2f} m < d_safe {stage.d_safe_m:.2f} m", dist, stage.d_safe_m)
+            if dist < stage.min_separation_m:
+                now_viol.add(key)
+                if key not in self._in_violation:
+                    self._event(t_s, EventKind.SEPARATION_VIOLATION, key,
+                                f"{names[a]}–{names[b]} {dist:.2f} m < minimum separation {stage.min_separation_m:.2f} m",
+                                dist, stage.min_separation_m)
+        self._in_dsafe, self._in_violation = now_dsafe, now_viol
+        return nearest, pair
+
+    def _targets(self, t_s: float, est: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        traj = self.show.trajectories
+        dpose = traj.evaluate(t_s, 0)
+        dvel = traj.evaluate(t_s, 1)
+        holding = self.mode == int(DroneMode.HOLD)
+        if holding.any():
+            dpose[holding] = self._hold_pose[holding]
+            dvel[holding] = 0.0
+        landing = self.mode == int(DroneMode.LANDING)
+        if landing.any():
+            # land in place through the controllers: descend at the handover speed
+            target = self._hold_pose[landing].copy()
+            target[:, 2] = np.maximum(self.show.stage.ground_z_m, est[landing, 2] - 0.5)
+            dpose[landing] = target
+            dvel[landing] = 0.0
+            dvel[landing, 2] = -self.options.handover_descent_mps
+        return dpose, dvel
+
+    def _apply_operator(self, t_s: float, est: np.ndarray) -> None:
+        op = self.operator
+        flying = (self.mode == int(DroneMode.SHOW)) | (self.mode == int(DroneMode.HOLD))
+        hold = set(op.hold) | (set(np.flatnonzero(flying).tolist()) if op.hold_all else set())
+        land = set(op.land) | (set(np.flatnonzero(flying).tolist()) if op.land_all else set())
+        for i in sorted(hold - land):
+            if self.mode[i] == int(DroneMode.SHOW):
+                self.mode[i] = int(DroneMode.HOLD)
+                self._hold_pose[i] = est[i]
+                self._event(t_s, EventKind.OPERATOR, (i,), f"hold {self.show.drone_names[i]}")
+        for i in sorted(land):
+            if self.mode[i] in (int(DroneMode.SHOW), int(DroneMode.HOLD)):
+                self.mode[i] = int(DroneMode.LANDING)
+                self._hold_pose[i] = est[i]
+                self._event(t_s, EventKind.OPERATOR, (i,), f"land {self.show.drone_names[i]}")
+        self.operator = OperatorCommands()
+
+    # ------------------------------------------------------------------------------------------
+    def ticks(self) -> Iterator[TickRecord]:
+        """Run the loop, yielding one record per tick (events accumulate in ``self.events``)."""
+        opts = self.options
+        show = self.show
+        stage = show.stage
+        cfg = self.controller.config
+        n = show.n_drones
+        ids = np.arange(n)
+        end = show.end_s if opts.end_s is None else min(opts.end_s, show.end_s)
+        deadline = end + opts.settle_s
+        outer = stage.geofence
+        inner = stage.inner_fence
+        wall0 = time.perf_counter()
+        k = 0
+        while True:
+            t = opts.start_s + k * opts.dt_s
+            late = self.clock.wait_until(t)
+            self.fleet.advance_to(t)
+            state = self.fleet.read_state(t)
+            est = predict_poses(state.pose, state.pose_stamp_s, state.velocity, t, cfg.localization_timeout_s)
+            self._apply_operator(t, est)
+
+            # landing handover: the end of the trajectory near the ground goes to the autopilot
+            done = (t >= self._traj_end) | (self.mode == int(DroneMode.LANDING))
+            low = est[:, 2] - stage.ground_z_m < opts.handover_height_m
+            hand = done & low & np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)])
+            if hand.any():
+                self.mode[hand] = int(DroneMode.LANDED)  # autopilot descends; controller off
+                for i in np.flatnonzero(hand):
+                    self._event(t, EventKind.DRONE_LANDED, (i,), f"{show.drone_names[i]} handed to the autopilot to land")
+
+            dpose, dvel = self._targets(t, est)
+            control = np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)]) & state.link_ok
+            shared = self.bus.snapshot(t)
+            inputs = ControlInputs(t, ids[control], est[control], state.velocity[control],
+                                   state.pose_stamp_s[control], dpose[control], dvel[control], shared)
+            command = np.zeros((n, 4))
+            lp_v = np.zeros((n, 4))
+            status = np.full(n, int(LPStatus.NOT_RUN), dtype=np.int64)
+            active = np.zeros(n, dtype=np.int64)
+            objective = np.full(n, np.nan)
+            max_slack = np.zeros(n)
+            n_rows = np.zeros(n, dtype=np.int64)
+            solve_s = np.zeros(n)
+            fresh = np.isfinite(state.pose_stamp_s) & (t - state.pose_stamp_s <= cfg.localization_timeout_s)
+            if control.any():
+                res = self.controller.step(inputs)
+                command[control], lp_v[control], status[control] = res.command, res.velocity, res.status
+                active[control], objective[control], max_slack[control] = res.active, res.objective, res.max_slack
+                n_rows[control], solve_s[control] = res.n_constraints, res.solve_time_s
+                for i, st in zip(np.flatnonzero(control), res.status):
+                    if LPStatus(int(st)).is_fallback:
+                        self._event(t, EventKind.FALLBACK, (i,), f"{show.drone_names[i]}: {res.reasons[list(np.flatnonzero(control)).index(i)]}")
+            autopilot = self.mode == int(DroneMode.LANDED)
+            command[autopilot] = 0.0
+            command[autopilot & ~state.on_ground, 2] = -opts.handover_descent_mps
+            self.fleet.send(t, command, control | autopilot)
+            self.bus.publish(control, est[:, :3], state.velocity[:, :3], state.pose_stamp_s)
+
+            # localization transitions
+            lost_now = self._was_fresh & ~fresh & control
+            for i in np.flatnonzero(lost_now):
+                self._event(t, EventKind.LOCALIZATION_LOST, (i,), f"{show.drone_names[i]}: localization lost, hovering")
+            for i in np.flatnonzero(~self._was_fresh & fresh):
+                self._event(t, EventKind.LOCALIZATION_REGAINED, (i,), f"{show.drone_names[i]}: localization back")
+            self._was_fresh = fresh
+
+            # judge on truth where the backend has it
+            judge = np.where(np.isfinite(state.true_pose), state.true_pose, est)
+            nearest, pair = self._safety(t, judge[:, :3])
+            fence_out = np.maximum(0.0, -outer.signed_distance(judge[:, :3]))
+            airborne = ~state.on_ground
+            fence_out[~airborne] = 0.0
+            # the inner floor is released in the take-off/landing band, so it is not judged there
+            band = judge[:, 2] - stage.ground_z_m < cfg.floor_release_height_m
+            inner_out = _outside_box(judge[:, :3], inner.min_m, inner.max_m, skip_floor=band)
+            inner_out[~airborne] = 0.0
+            out_now = fence_out > 0
+            for i in np.flatnonzero(out_now & ~self._outside):
+                self._event(t, EventKind.FENCE_VIOLATION, (i,), f"{show.drone_names[i]} outside the geofence by {fence_out[i]:.2f} m",
+                            fence_out[i], 0.0)
+            self._outside = out_now
+            tracking = np.linalg.norm(judge[:, :3] - show.trajectories.evaluate(t, 0)[:, :3], axis=1)
+            tracked = self.mode == int(DroneMode.SHOW)
+            self._summary.add(t, pair, tracking, tracked, fence_out, inner_out, status, solve_s, lost_now, late > opts.dt_s)
+
+            rec = TickRecord(
+                tick=k, t_s=t, true_pose=np.array(state.true_pose), true_velocity=np.array(state.true_velocity),
+                est_pose=est, est_velocity=np.array(state.velocity), pose_age_s=t - state.pose_stamp_s,
+                localized=fresh, desired_pose=dpose, desired_velocity=dvel, command=command,
+                lp_velocity=lp_v, status=status, active=active, objective=objective, max_slack=max_slack,
+                n_constraints=n_rows, solve_time_s=solve_s, mode=self.mode.copy(), nearest_m=nearest,
+                deadline_missed=bool(late > opts.dt_s),
+            )
+            yield rec
+            k += 1
+            settled = np.all((self.mode == int(DroneMode.LANDED)) & state.on_ground)
+            if t >= end and (settled or t >= deadline):
+                break
+        landed = int(np.sum(state.on_ground))
+        self.summary = self._summary.finish(time.perf_counter() - wall0, landed, len(self.events))
+
+    def run(self, on_tick: Callable[[TickRecord], None] | None = None, keep_records: bool = False) -> tuple[RunSummary, list[TickRecord]]:
+        """Run to the end. Returns the summary and, with ``keep_records``, every record."""
+        kept: list[TickRecord] = []
+        for rec in self.ticks():
+            if on_tick is not None:
+                on_tick(rec)
+            if keep_records:
+                kept.append(rec)
+        assert self.summary is not None
+        return self.summary, kept
+
+
+def _outside_box(p: np.ndarray, lo, hi, skip_floor: np.ndarray) -> np.ndarray:
+    """(N,) distance outside the box (0 inside), the floor face left out where ``skip_floor``."""
+    faces = np.concatenate([p - np.asarray(lo), np.asarray(hi) - p], axis=1)  # (N, 6)
+    faces[skip_floor, 2] = np.inf
+    return np.maximum(0.0, -faces.min(axis=1))

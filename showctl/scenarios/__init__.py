@@ -1,0 +1,1 @@
+"""Scenario generators: shows built in code for experiments, benchmarks and tests."""
