@@ -88,12 +88,18 @@ def _candidate_pairs(own_pos, own_ids, shared, radius):
     return i[keep], j[keep]
 
 
-def build_batch(inputs: ControlInputs, config: ControllerConfig) -> tuple[LPBatch, np.ndarray, np.ndarray]:
+def build_batch(
+    inputs: ControlInputs, config: ControllerConfig, speed_bound_mps: np.ndarray | None = None
+) -> tuple[LPBatch, np.ndarray, np.ndarray]:
     """The LPs of all drones in ``inputs``.
 
     Args:
         inputs: one step's inputs for N drones.
         config: the controller configuration.
+        speed_bound_mps: (N,) peers are searched only as far as a drone flying at this speed could
+            need (None: the fastest speed its hard box allows — every row that can ever bind).
+            The controller checks afterwards that the optimum is no faster, which makes the
+            smaller search exact (a peer beyond the radius is satisfied by any v that slow).
     Returns:
         (batch, finite, fresh): the LPs; (N,) bool, inputs finite (else the drone needs the
         braking fallback — its LP is built from zeros and must not be used); (N,) bool, c = 1 in (14).
@@ -127,6 +133,7 @@ def build_batch(inputs: ControlInputs, config: ControllerConfig) -> tuple[LPBatc
     own_pos = pose[:, :3]
     # Farthest any feasible v can move along any direction: a bound for exact pruning.
     vcap = np.sqrt((np.maximum(np.abs(lo[:, :3]), np.abs(hi[:, :3])) ** 2).sum(axis=1))
+    speed = vcap if speed_bound_mps is None else np.minimum(vcap, speed_bound_mps)
 
     parts_owner, parts_a, parts_b, parts_kind, parts_ref = [], [], [], [], []
 
@@ -136,9 +143,9 @@ def build_batch(inputs: ControlInputs, config: ControllerConfig) -> tuple[LPBatc
     d_reach = config.d_safe_m + margin_max
     if config.prune_redundant:
         if config.safety_model == "velocity":
-            radius = d_reach + vcap**2 / (2 * a_max.min()) + vcap * config.dt_s + a_max.sum() * config.dt_s**2
+            radius = d_reach + speed**2 / (2 * a_max.min()) + speed * config.dt_s + a_max.sum() * config.dt_s**2
         else:
-            radius = d_reach + vcap * config.dt_s
+            radius = d_reach + speed * config.dt_s
         radius = radius + 1e-6
     else:
         radius = np.full(n, np.inf)
@@ -190,7 +197,9 @@ def build_batch(inputs: ControlInputs, config: ControllerConfig) -> tuple[LPBatc
         sref = np.concatenate(parts_ref)
         if config.prune_redundant and owner.size:
             # Exact: a row that every v in the hard box satisfies can never bind or need slack.
-            keep = min_over_box(a, box_rot[owner], lo[owner, :3], hi[owner, :3]) < b
+            c, sn = box_rot[owner, 0, 0], box_rot[owner, 0, 1]
+            ba = np.column_stack([c * a[:, 0] + sn * a[:, 1], -sn * a[:, 0] + c * a[:, 1], a[:, 2]])
+            keep = np.minimum(ba * lo[owner, :3], ba * hi[owner, :3]).sum(axis=1) < b
             owner, a, b, skind, sref = owner[keep], a[keep], b[keep], skind[keep], sref[keep]
         order = np.argsort(owner, kind="stable")
         owner, a, b, skind, sref = owner[order], a[order], b[order], skind[order], sref[order]
@@ -205,6 +214,6 @@ def build_batch(inputs: ControlInputs, config: ControllerConfig) -> tuple[LPBatc
     batch = LPBatch(
         v_pid=v_pid, omega=config.omega, box_rot=box_rot, lo=lo, hi=hi, box_kind=kind,
         gated=~fresh, soft_a=a, soft_b=b, soft_kind=skind, soft_ref=sref, soft_offsets=offsets,
-        n_candidates=n_candidates,
+        n_candidates=n_candidates, speed_cap=vcap, speed_searched=speed,
     )
     return batch, finite, fresh

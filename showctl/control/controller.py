@@ -21,6 +21,8 @@ from showctl.control.problem import ACTIVE_TOL, LPBatch
 from showctl.records import Active, LPStatus
 
 FEASIBILITY_TOL = 1e-6
+SPEED_GUESS_MARGIN_MPS = 0.3
+"""Added to the drone's current and desired speeds for the first peer search."""
 """A backend's v may exceed a hard bound by this much (m/s) before it is refused."""
 
 
@@ -101,6 +103,11 @@ class StepResult:
         )
 
 
+def _finite0(a: np.ndarray) -> np.ndarray:
+    """Non-finite entries as 0 (for norms that only size a search)."""
+    return np.where(np.isfinite(a), a, 0.0)
+
+
 class LPController:
     """The paper's LPC for a batch of drones.
 
@@ -112,16 +119,27 @@ class LPController:
     def __init__(self, config: ControllerConfig, backend: str | Backend = "highs", **backend_options) -> None:
         self.config = config
         self.backend = get_backend(backend, **backend_options) if isinstance(backend, str) else backend
+        self.redo_count = 0
+        """Drone-steps whose optimum was faster than the first peer search assumed (re-solved)."""
 
     def step(self, inputs: ControlInputs) -> StepResult:
         """One control step. Never raises on sensor data: non-finite inputs, solver errors and
         non-optimal statuses give the braking fallback with the reason in ``reasons``."""
         cfg = self.config
         prof = cfg.profile
-        t0 = time.perf_counter()
-        batch, finite, fresh = build_batch(inputs, cfg)
-        build_s = time.perf_counter() - t0
         n = inputs.n
+        t0 = time.perf_counter()
+        guess = None
+        if cfg.prune_redundant:
+            # search peers for the speed the drone is likely to fly; verified after the solve
+            prof_ = cfg.profile
+            v_e = np.linalg.norm(_finite0(inputs.velocity[:, :3]), axis=1)
+            v_d = np.linalg.norm(_finite0(inputs.desired_velocity[:, :3]), axis=1)
+            err = np.linalg.norm(_finite0(inputs.desired_pose[:, :3] - inputs.pose[:, :3]), axis=1)
+            pid = v_d * (1.0 + prof_.kd_velocity) + prof_.kp_position_per_s * err + prof_.kd_velocity * v_e
+            guess = np.maximum(v_e, pid) + SPEED_GUESS_MARGIN_MPS
+        batch, finite, fresh = build_batch(inputs, cfg, guess)
+        build_s = time.perf_counter() - t0
 
         velocity = np.zeros((n, 4))
         status = np.full(n, int(LPStatus.OPTIMAL), dtype=np.int64)
@@ -146,6 +164,21 @@ class LPController:
                 for i in todo:
                     st_all[i] = f"error: {exc}"
             solve_times[todo] = times
+        if guess is not None and todo.size:
+            fast = finite & ok_all & (np.linalg.norm(_finite0(v_all[:, :3]), axis=1) > batch.speed_searched + 1e-9)
+            if fast.any():
+                # the optimum is faster than the search assumed: search as far as the box allows
+                t2 = time.perf_counter()
+                full_guess = np.where(fast, np.inf, batch.speed_searched)
+                batch, finite, fresh = build_batch(inputs, cfg, full_guess)
+                build_s += time.perf_counter() - t2
+                redo = np.flatnonzero(fast)
+                sol = self.backend.solve_batch(batch.subset(redo))
+                ok_all[redo], v_all[redo] = sol.ok, sol.v
+                for k, i in enumerate(redo):
+                    st_all[i] = sol.status[k]
+                solve_times[redo] += sol.solve_time_s
+                self.redo_count += int(redo.size)
         solve_total = time.perf_counter() - t1
 
         # Judge every solution by the problem itself, not by the backend's word.

@@ -96,6 +96,10 @@ class LPBatch:
     soft_offsets: np.ndarray
     n_candidates: np.ndarray = field(default=None)  # type: ignore[assignment]
     """(N,) soft rows built before exact pruning (for the record and benchmarks)."""
+    speed_cap: np.ndarray = field(default=None)  # type: ignore[assignment]
+    """(N,) the fastest translational speed the hard box allows."""
+    speed_searched: np.ndarray = field(default=None)  # type: ignore[assignment]
+    """(N,) the speed the peer search assumed (exact when the optimum is no faster)."""
 
     @property
     def n(self) -> int:
@@ -133,6 +137,8 @@ class LPBatch:
             soft_kind=self.soft_kind[rows], soft_ref=self.soft_ref[rows],
             soft_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
             n_candidates=None if self.n_candidates is None else self.n_candidates[index],
+            speed_cap=None if self.speed_cap is None else self.speed_cap[index],
+            speed_searched=None if self.speed_searched is None else self.speed_searched[index],
         )
 
 

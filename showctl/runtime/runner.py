@@ -29,10 +29,14 @@ from showctl.compiled import CompiledShow
 from showctl.control import ControlInputs, LPController
 from showctl.fleet.base import Fleet
 from showctl.localization import predict_poses
+from showctl.localization.velocity import CommandHistory, predict_velocity
 from showctl.records import DroneMode, Event, EventKind, LPStatus, TickRecord
 from showctl.runtime.bus import InProcessBus
 from showctl.runtime.clock import FastClock
 from showctl.runtime.summary import RunSummary, SummaryAccumulator
+
+
+_FALLBACKS = np.array([int(s) for s in LPStatus if s.is_fallback])
 
 
 @dataclass
@@ -54,6 +58,9 @@ class RunOptions:
     handover_descent_mps: float = 0.3
     start_s: float = 0.0
     end_s: float | None = None
+    predict_velocity: bool = True
+    """Bring late velocity estimates to the tick by replaying the commands sent since (showctl's
+    default; off = the paper's controller, which uses the estimate as it arrives)."""
 
 
 @dataclass
@@ -104,6 +111,7 @@ class ShowRunner:
         self._summary = SummaryAccumulator(list(show.drone_names), stage.min_separation_m, stage.d_safe_m)
         self._traj_end = np.array([t.end_s for t in show.trajectories.trajectories])
         self.summary: RunSummary | None = None
+        self._history = CommandHistory(dt_s=self.options.dt_s)
 
     # ------------------------------------------------------------------------------------------
     def _event(self, t_s: float, kind: EventKind, drones=(), message: str = "", value=float("nan"),
@@ -196,7 +204,10 @@ class ShowRunner:
             late = self.clock.wait_until(t)
             self.fleet.advance_to(t)
             state = self.fleet.read_state(t)
-            est = predict_poses(state.pose, state.pose_stamp_s, state.velocity, t, cfg.localization_timeout_s)
+            vel = state.velocity
+            if opts.predict_velocity and self.fleet.command_mode == "attitude":
+                vel = predict_velocity(vel, state.velocity_stamp_s, t, self._history, cfg.profile)
+            est = predict_poses(state.pose, state.pose_stamp_s, vel, t, cfg.localization_timeout_s)
             self._apply_operator(t, est)
 
             # landing handover: the end of the trajectory near the ground goes to the autopilot
@@ -211,7 +222,7 @@ class ShowRunner:
             dpose, dvel = self._targets(t, est)
             control = np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)]) & state.link_ok
             shared = self.bus.snapshot(t)
-            inputs = ControlInputs(t, ids[control], est[control], state.velocity[control],
+            inputs = ControlInputs(t, ids[control], est[control], vel[control],
                                    state.pose_stamp_s[control], dpose[control], dvel[control], shared)
             command = np.zeros((n, 4))
             lp_v = np.zeros((n, 4))
@@ -227,14 +238,17 @@ class ShowRunner:
                 command[control], lp_v[control], status[control] = res.command, res.velocity, res.status
                 active[control], objective[control], max_slack[control] = res.active, res.objective, res.max_slack
                 n_rows[control], solve_s[control] = res.n_constraints, res.solve_time_s
-                for i, st in zip(np.flatnonzero(control), res.status):
-                    if LPStatus(int(st)).is_fallback:
-                        self._event(t, EventKind.FALLBACK, (i,), f"{show.drone_names[i]}: {res.reasons[list(np.flatnonzero(control)).index(i)]}")
+                fell = np.isin(res.status, _FALLBACKS)
+                if fell.any():
+                    idx = np.flatnonzero(control)
+                    for k in np.flatnonzero(fell):
+                        self._event(t, EventKind.FALLBACK, (idx[k],), f"{show.drone_names[idx[k]]}: {res.reasons[k]}")
             autopilot = self.mode == int(DroneMode.LANDED)
             command[autopilot] = 0.0
             command[autopilot & ~state.on_ground, 2] = -opts.handover_descent_mps
             self.fleet.send(t, command, control | autopilot)
-            self.bus.publish(control, est[:, :3], state.velocity[:, :3], state.pose_stamp_s)
+            self._history.add(t, command, est[:, 3])
+            self.bus.publish(control, est[:, :3], vel[:, :3], state.pose_stamp_s)
 
             # localization transitions
             lost_now = self._was_fresh & ~fresh & control
@@ -265,7 +279,7 @@ class ShowRunner:
 
             rec = TickRecord(
                 tick=k, t_s=t, true_pose=np.array(state.true_pose), true_velocity=np.array(state.true_velocity),
-                est_pose=est, est_velocity=np.array(state.velocity), pose_age_s=t - state.pose_stamp_s,
+                est_pose=est, est_velocity=np.array(vel), pose_age_s=t - state.pose_stamp_s,
                 localized=fresh, desired_pose=dpose, desired_velocity=dvel, command=command,
                 lp_velocity=lp_v, status=status, active=active, objective=objective, max_slack=max_slack,
                 n_constraints=n_rows, solve_time_s=solve_s, mode=self.mode.copy(), nearest_m=nearest,

@@ -45,6 +45,7 @@ class SimulationConfig:
     end_s: float | None = None
     sensor_overrides: dict[str, Any] = field(default_factory=dict)
     controller_overrides: dict[str, Any] = field(default_factory=dict)
+    predict_velocity: bool = True
 
     def controller_config(self, show: CompiledShow) -> ControllerConfig:
         profile = show.profile.with_overrides(self.profile_overrides)
@@ -66,6 +67,7 @@ class SimulationConfig:
             "profile_overrides": self.profile_overrides, "backend": self.backend,
             "physics_rate_hz": self.physics_rate_hz, "end_s": self.end_s,
             "sensor_overrides": self.sensor_overrides, "controller_overrides": self.controller_overrides,
+            "predict_velocity": self.predict_velocity,
         }
 
 
@@ -91,7 +93,7 @@ def simulate_show(
     yaw0 = show.trajectories.evaluate(show.start_s, 0)[:, 3]
     fleet = SimFleet(show.homes_m, cfg.profile, sensors, seed=sim.seed, physics_rate_hz=sim.physics_rate_hz,
                      names=show.drone_names, initial_yaw_rad=yaw0, ground_z_m=show.stage.ground_z_m)
-    runner = ShowRunner(show, fleet, LPController(cfg, sim.backend), RunOptions(dt_s=cfg.dt_s, end_s=sim.end_s))
+    runner = ShowRunner(show, fleet, LPController(cfg, sim.backend), RunOptions(dt_s=cfg.dt_s, end_s=sim.end_s, predict_velocity=sim.predict_velocity))
     writer = None
     if sim.log_path is not None:
         from showctl.flightlog.writer import FlightLogWriter
