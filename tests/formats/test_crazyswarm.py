@@ -18,7 +18,7 @@ from showctl.platform import load_profile
 from showctl.stage import Geofence, Stage
 from showctl.trajectory import Trajectory, TrajectorySet
 
-from conftest import CSV_REFERENCE
+from .conftest import CSV_REFERENCE
 
 
 def _single_show(traj: Trajectory, name: str = "cf1") -> CompiledShow:

@@ -18,7 +18,7 @@ from showctl.formats.skyc import read_skyc, skyc_document, velocity_jumps, write
 from showctl.frames import enu_to_nwu
 from showctl.platform import load_profile
 
-from conftest import SKYC_REFERENCE
+from .conftest import SKYC_REFERENCE
 
 
 def _zip(members: dict[str, bytes | str]) -> bytes:

@@ -1,0 +1,67 @@
+"""``showctl report LOG.mcap [LOG2.mcap] [--html FILE] [--json]``: the post-show report."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from showctl.cli import app, fail
+from showctl.errors import LogError, ShowctlError
+
+
+@app.command("report")
+def report(
+    logs: Annotated[list[Path], typer.Argument(help="A flight log (.mcap); give two to compare them (A then B).",
+                                               show_default=False)],
+    html: Annotated[Path | None, typer.Option("--html", help="Write one self-contained HTML page here.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the analysis as JSON (for machines) instead of tables.")] = False,
+    strict: Annotated[bool, typer.Option("--strict", help="Exit with code 1 when a run's verdict is not clear.")] = False,
+) -> None:
+    """Did anyone come close, where did the controller step in, did localization drop, was the
+    solver on time? Reads a flight log written by `showctl simulate` or `showctl fly`."""
+    from rich.console import Console
+
+    from showctl.flightlog import read_log
+    from showctl.report import analyze, compare
+
+    try:
+        if not 1 <= len(logs) <= 2:
+            raise LogError(f"give one or two flight logs, not {len(logs)}",
+                           hint="`showctl report RUN.mcap` or `showctl report REHEARSAL.mcap SHOW.mcap`")
+        runs = [analyze(read_log(p)) for p in logs]
+        comparison = compare(runs[0], runs[1]) if len(runs) == 2 else None
+        if html is not None:
+            from showctl.report.html import render_html
+
+            try:
+                html.write_text(render_html(runs, comparison), encoding="utf-8")
+            except OSError as exc:
+                raise LogError(f"cannot write {html}: {exc}", hint="check the directory exists and is writable") from None
+    except ShowctlError as exc:
+        raise fail(exc) from None
+
+    if as_json:
+        out = runs[0].to_json_dict() if comparison is None else {
+            "a": runs[0].to_json_dict(), "b": runs[1].to_json_dict(), "comparison": comparison.to_json_dict()}
+        if html is not None:
+            out["html"] = str(html)
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+    else:
+        from showctl.report.terminal import render_comparison, render_run
+
+        console = Console()
+        for tag, r in zip(("A", "B") if comparison else ("",), runs):
+            if tag:
+                console.rule(f"run {tag}")
+            console.print(render_run(r))
+        if comparison is not None:
+            console.rule("comparison")
+            console.print(render_comparison(comparison))
+        if html is not None:
+            console.print(f"HTML report written to {html}")
+    if strict and not all(r.is_clear for r in runs):
+        raise typer.Exit(1)

@@ -1,0 +1,191 @@
+"""``showctl validate SHOW`` and ``showctl bench validate``: the shell over showctl.validate.
+
+Exit codes: 0 clear, 1 not clear (an error finding), 2 bad input (the show cannot be loaded).
+The core (:func:`showctl.validate.validate_show`) returns a report; this module only loads the
+show, prints the report (rich table or ``--json``) and maps it to an exit code.
+
+Extension point: the closed-loop rehearsal (``--rehearse N --faults PRESET --tune-a-max``) is to
+run after the static checks in :func:`validate` and store its section in
+``report.rehearsal`` (see ``_run_rehearsal``); the table and JSON renderers already show it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from showctl.cli import app, bench_app, fail
+from showctl.errors import ShowctlError, ShowError
+
+_MAX_NAMES = 4
+
+
+def load_for_validation(path: Path, profile: str | None = None) -> Any:
+    """Load a show file (YAML, .showc, .skyc) into a CompiledShow.
+
+    Uses ``showctl.choreo.load_show`` when it exists; before the compiler lands, a ``.showc`` is
+    read with ``CompiledShow.load`` (and ``--profile`` replaces its profile).
+
+    Raises:
+        ShowError, ConfigError: bad input (exit code 2).
+    """
+    if not path.exists():
+        raise ShowError("show file not found", file=str(path), hint="check the path")
+    try:
+        from showctl.choreo import load_show  # type: ignore[attr-defined]
+    except ImportError:
+        load_show = None
+    if load_show is not None:
+        return load_show(path, profile=profile)
+    if path.suffix != ".showc":
+        raise ShowError(
+            f"cannot load {path.suffix or 'this'} files: the choreography compiler is not installed",
+            file=str(path), hint="pass a compiled .showc file",
+        )
+    from showctl.compiled import CompiledShow
+
+    show = CompiledShow.load(path)
+    if profile is not None:
+        from showctl.platform import load_profile
+
+        show = dataclasses.replace(show, profile=load_profile(profile))
+    return show
+
+
+@app.command()
+def validate(
+    show: Path = typer.Argument(..., help="Show file: YAML choreography, compiled .showc or Skybrush .skyc."),
+    json_out: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
+    profile: Optional[str] = typer.Option(None, "--profile", help="Platform profile name or .yaml file."),
+    interference: bool = typer.Option(
+        True, "--interference/--no-interference", help="Warn where the LP's safety constraints would be active."
+    ),
+    all_findings: bool = typer.Option(False, "--all", help="List every finding (default: the first 40)."),
+) -> None:
+    """Pre-show clearance: prove separation, check fence and limits, warn where the LP would act.
+
+    Exit code 0 when clear, 1 when not clear, 2 when the show cannot be loaded.
+    """
+    from showctl.validate import ValidateOptions, validate_show
+
+    try:
+        compiled = load_for_validation(show, profile)
+        report = validate_show(compiled, ValidateOptions(interference=interference))
+    except ShowctlError as exc:
+        raise fail(exc) from None
+    # Closed-loop rehearsal goes here: report.rehearsal = _run_rehearsal(compiled, ...).
+    if json_out:
+        typer.echo(json.dumps(_finite(report.to_json_dict())))
+    else:
+        render_report(report, Console(), limit=None if all_findings else 40)
+    raise typer.Exit(0 if report.clear else 1)
+
+
+def render_report(report: Any, console: Console, limit: int | None = 40) -> None:
+    """The report as rich tables: a verdict line, the measured peaks, then the findings."""
+    verdict = "[bold green]CLEAR[/]" if report.clear else "[bold red]NOT CLEAR[/]"
+    console.print(
+        f"{verdict}  {report.show} ({report.origin}): {report.n_drones} drones, {report.duration_s:.1f} s, "
+        f"{len(report.errors)} error(s), {len(report.warnings)} warning(s)", highlight=False,
+    )
+    peaks = Table(title="Measured over the whole show", show_lines=False)
+    for col in ("check", "value", "limit", "t (s)", "drones", "note"):
+        peaks.add_column(col)
+    for p in report.peaks:
+        value = f"{p.value:.3f} {p.unit}" if p.exact else f"{'≥' if p.kind == 'separation' else '≤'} {p.value:.3f} {p.unit}"
+        peaks.add_row(p.kind, value, "" if p.limit is None else f"{p.limit:.3f}",
+                      "" if p.t_s is None else f"{p.t_s:.2f}", ", ".join(p.drones[:2]), p.note)
+    console.print(peaks)
+    if not report.findings:
+        return
+    table = Table(title="Findings")
+    for col in ("", "kind", "t (s)", "bar:beat", "drones", "measured", "limit", "source"):
+        table.add_column(col)
+    shown = report.findings if limit is None else report.findings[:limit]
+    for f in shown:
+        names = ", ".join(f.drones[:_MAX_NAMES]) + (f" +{len(f.drones) - _MAX_NAMES}" if len(f.drones) > _MAX_NAMES else "")
+        t = "" if f.t_s is None else f"{f.t_s:.2f}" + ("" if f.t_end_s is None else f"–{f.t_end_s:.2f}")
+        table.add_row(
+            "[red]error[/]" if f.severity == "error" else "[yellow]warn[/]",
+            f.kind, t, f.bar_beat or "", names,
+            "" if f.measured is None else f"{f.measured:.3f} {f.unit}",
+            "" if f.limit is None else f"{f.limit:.3f} {f.unit}",
+            f.source or "",
+        )
+    console.print(table)
+    if limit is not None and len(report.findings) > limit:
+        console.print(f"… {len(report.findings) - limit} more (use --all or --json)")
+    for f in report.errors[:10]:
+        console.print(f"[red]•[/] {f.message}" + (f"\n  hint: {f.hint}" if f.hint else ""), highlight=False)
+    if report.rehearsal is not None:
+        console.print_json(data=_finite(report.rehearsal))
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no inf/NaN: replace them with None."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+@bench_app.command("validate")
+def bench_validate(
+    drones: int = typer.Option(1000, "--drones", min=2, help="Number of drones."),
+    duration_s: float = typer.Option(600.0, "--duration", min=10.0, help="Show length, seconds."),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="Timed runs (the median is reported)."),
+    seed: int = typer.Option(0, "--seed"),
+    json_out: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
+) -> None:
+    """Time the static clearance of a synthetic lattice show (budget: 1000 drones, 10 min, ≤ 10 s)."""
+    from showctl.validate import ValidateOptions, validate_show
+    from showctl.validate.synthetic import lattice_show
+
+    show = lattice_show(drones, duration_s, seed=seed)
+    runs: dict[str, list[float]] = {"static clearance (all checks)": [], "without interference": []}
+    report = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        report = validate_show(show)
+        t1 = time.perf_counter()
+        validate_show(show, ValidateOptions(interference=False))
+        t2 = time.perf_counter()
+        runs["static clearance (all checks)"].append(t1 - t0)
+        runs["without interference"].append(t2 - t1)
+    assert report is not None
+    pieces = sum(t.n_pieces for t in show.trajectories.trajectories)
+    data = {
+        "drones": drones, "duration_s": duration_s, "pieces": pieces, "repeats": repeats,
+        "median_s": {k: statistics.median(v) for k, v in runs.items()},
+        "runs_s": runs, "budget_s": 10.0, "clear": report.clear,
+        "errors": len(report.errors), "warnings": len(report.warnings), "stats": report.stats,
+    }
+    if json_out:
+        typer.echo(json.dumps(_finite(data)))
+        return
+    table = Table(title=f"validate: {drones} drones, {duration_s:.0f} s, {pieces} pieces (median of {repeats})")
+    table.add_column("what")
+    table.add_column("median (s)", justify="right")
+    table.add_column("runs (s)")
+    for k, v in runs.items():
+        table.add_row(k, f"{statistics.median(v):.2f}", ", ".join(f"{x:.2f}" for x in v))
+    console = Console()
+    console.print(table)
+    console.print(
+        f"report: {'clear' if report.clear else 'NOT clear'}, {len(report.errors)} error(s), "
+        f"{len(report.warnings)} warning(s); separation samples {report.stats.get('separation_samples', 0):.0f}, "
+        f"candidate intervals {report.stats.get('separation_candidates', 0):.0f}, "
+        f"interference pairs {report.stats.get('interference_pairs', 0):.0f}", highlight=False,
+    )

@@ -1,0 +1,120 @@
+"""The terminal summary: rich renderables for one run or a comparison (printing is the CLI's job)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rich.console import Group, RenderableType
+from rich.panel import Panel
+from rich.table import Table
+from rich.text import Text
+
+from showctl.report.analysis import VERDICT_CLEAR, VERDICT_NO_DATA, RunAnalysis
+from showctl.report.compare import Comparison
+
+MAX_EVENTS = 20
+MAX_DRONES = 10
+
+
+def _f(x: float, digits: int = 3) -> str:
+    return "—" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def verdict_panel(r: RunAnalysis) -> Panel:
+    """Clear / violated / no data, with the reasons."""
+    if r.verdict == VERDICT_CLEAR:
+        text = Text.assemble(("CLEAR", "bold green"),
+                             f"  minimum separation {_f(r.separation.min_m)} m ≥ {r.min_separation_m:g} m, "
+                             f"no drone outside the outer fence (closest {_f(r.fence.min_m)} m inside)")
+        style = "green"
+    elif r.verdict == VERDICT_NO_DATA:
+        text, style = Text.assemble(("NO DATA", "bold yellow"), "  the log holds no ticks"), "yellow"
+    else:
+        text = Text.assemble(("VIOLATED", "bold red"), "\n" + "\n".join(f"• {x}" for x in r.verdict_reasons))
+        style = "red"
+    for note in r.notes:
+        text.append(f"\nnote: {note}", style="yellow")
+    title = f"{r.show_name} · {r.n_drones} drones · {r.n_ticks} ticks · {r.path}"
+    return Panel(text, title=title, border_style=style, expand=False)
+
+
+def key_figures_table(r: RunAnalysis) -> Table:
+    """The few numbers a crew asks for first."""
+    s, sol, fen = r.separation, r.solve, r.fence
+    t = Table(title="Key figures", show_header=True, header_style="bold")
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    t.add_column("where / when")
+    pair = f"{r.name(s.drones[0])}–{r.name(s.drones[1])}" if s.tick_index >= 0 else ""
+    t.add_row("minimum separation", f"{_f(s.min_m)} m", f"{pair} at {r.when(s.t_s)}" if pair else "—")
+    t.add_row("  limit / d_safe", f"{r.min_separation_m:g} / {r.d_safe_m:g} m",
+              f"{len(s.below_min_separation)} stretches below the limit, {len(s.below_d_safe)} below d_safe")
+    t.add_row("closest to outer fence", f"{_f(fen.min_m)} m",
+              f"{r.name(fen.drone)} at {r.when(fen.t_s)}" if fen.drone >= 0 else "—")
+    rms = r.tracking.rms_m
+    if np.isfinite(rms).any():
+        w = int(np.nanargmax(rms))
+        t.add_row("tracking RMS, median / worst", f"{_f(float(np.nanmedian(rms)))} / {_f(float(rms[w]))} m", r.name(w))
+    t.add_row("LP solve p50 / p99 / max", f"{_f(sol.p50_s * 1e3, 2)} / {_f(sol.p99_s * 1e3, 2)} / {_f(sol.max_s * 1e3, 2)} ms",
+              f"{sol.n_over_deadline} of {sol.samples_s.size} over {sol.deadline_s * 1e3:g} ms; "
+              f"{sol.n_tick_deadline_misses} ticks late")
+    share = r.localization.share_localized
+    if np.isfinite(share).any():
+        w = int(np.nanargmin(share))
+        t.add_row("localized, worst drone", f"{_f(float(share[w]) * 100, 1)} %",
+                  f"{r.name(w)}; {len(r.localization.losses)} losses in all")
+    fb = {k: v for k, v in r.status_counts.items() if k.startswith("FALLBACK") and v}
+    t.add_row("LP fallbacks", str(sum(fb.values())), ", ".join(f"{k.removeprefix('FALLBACK_')} {v}" for k, v in fb.items()) or "none")
+    return t
+
+
+def events_table(r: RunAnalysis) -> Table | Text:
+    """The first safety events."""
+    ev = r.safety_events
+    if not ev:
+        return Text("No safety events logged.", style="green")
+    t = Table(title=f"Safety events ({len(ev)}{', first ' + str(MAX_EVENTS) if len(ev) > MAX_EVENTS else ''})",
+              header_style="bold")
+    for c in ("time", "kind", "drones", "value", "limit", "message"):
+        t.add_column(c, justify="right" if c in ("value", "limit") else "left")
+    for e in ev[:MAX_EVENTS]:
+        style = "red" if e.kind.name in ("SEPARATION_VIOLATION", "FENCE_VIOLATION") else None
+        t.add_row(r.when(e.t_s), e.kind.name, ", ".join(r.name(i) for i in e.drones), _f(e.value), _f(e.limit),
+                  e.message, style=style)
+    return t
+
+
+def drones_table(r: RunAnalysis) -> Table:
+    """The drones with the largest tracking error, with their localization and constraint activity."""
+    order = np.argsort(-np.nan_to_num(r.tracking.rms_m, nan=-1.0))[:MAX_DRONES]
+    t = Table(title=f"Drones by tracking error (top {min(MAX_DRONES, r.n_drones)} of {r.n_drones})", header_style="bold")
+    for c in ("drone", "RMS m", "max m", "localized %", "fallbacks", *(f"{f} %" for f in r.activity.flags)):
+        t.add_column(c, justify="left" if c == "drone" else "right")
+    for i in order:
+        i = int(i)
+        t.add_row(r.name(i), _f(r.tracking.rms_m[i]), _f(r.tracking.max_m[i]),
+                  _f(r.localization.share_localized[i] * 100, 1), str(int(r.fallbacks_per_drone[i])),
+                  *(_f(a * 100, 0) for a in r.activity.share[i]))
+    return t
+
+
+def render_run(r: RunAnalysis) -> RenderableType:
+    """Everything for one run."""
+    return Group(verdict_panel(r), key_figures_table(r), events_table(r), drones_table(r))
+
+
+def render_comparison(c: Comparison) -> RenderableType:
+    """A against B: key figures and deltas (red where B is worse)."""
+    t = Table(title=f"A: {c.a.path}  against  B: {c.b.path}", header_style="bold")
+    for col in ("figure", "A", "B", "B − A"):
+        t.add_column(col, justify="left" if col == "figure" else "right")
+    t.add_row("verdict", c.a.verdict.upper(), c.b.verdict.upper(), "")
+    for row in c.rows:
+        digits = 0 if row.unit == "count" else (1 if row.unit == "%" else 3)
+        d = row.delta
+        delta = ("+" if math.isfinite(d) and d > 0 else "") + _f(d, digits)
+        t.add_row(f"{row.label} [{row.unit}]", _f(row.a, digits), _f(row.b, digits),
+                  Text(delta, style="red" if row.worse_in_b else ""))
+    notes = [Text(f"note: {n}", style="yellow") for n in c.notes]
+    return Group(t, *notes)
