@@ -1,0 +1,197 @@
+"""The show file as a whole: music, stage, fleet, groups, formations, cues and the sequence."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
+
+from showctl.dsl.base import Coord, DurationValue, NonNegM, PositiveM, Strict, TimePointValue, Vec3
+from showctl.dsl.formations import FormationSpec
+from showctl.dsl.moves import DroneRef, Step
+from showctl.dsl.timing import TimingError
+from showctl.dsl.yaml_source import SourceMap
+from showctl.stage import Geofence, Music, Stage
+
+MAX_DRONES = 2_000
+"""Most drones in one show: the optimal assignment (Hungarian, O(n³)) of 2,000 drones takes a few
+seconds on a small machine; 10,000 would take minutes and 800 MB."""
+
+
+class MusicSpec(Strict):
+    """Musical time: ``{bpm, beats_per_bar, offset}``; offset = time of the first beat."""
+
+    bpm: float = Field(gt=0, le=1000)
+    beats_per_bar: int = Field(default=4, ge=1, le=64)
+    offset: DurationValue = Field(default_factory=lambda: _zero())
+    """Time of bar 1, beat 1 after the music starts (seconds; the sequence starts there)."""
+
+    @field_validator("offset")
+    @classmethod
+    def _offset_seconds(cls, v):  # type: ignore[no-untyped-def]
+        if v.unit != "s" or not (0 <= v.value <= 3600):
+            raise ValueError("offset must be a time in seconds between 0 and 3600, e.g. `0.5s`")
+        return v
+
+    def to_music(self) -> Music:
+        return Music(bpm=self.bpm, beats_per_bar=self.beats_per_bar, offset_s=self.offset.value)
+
+
+def _zero():  # type: ignore[no-untyped-def]
+    from showctl.dsl.timing import Duration
+
+    return Duration(0.0, "s")
+
+
+class GeofenceSpec(Strict):
+    """The hard outer fence, an axis-aligned box (ENU, m), and the controller's margin inside it."""
+
+    min: Vec3
+    max: Vec3
+    margin: NonNegM = 0.5
+    """The controller's inner fence lies this far inside the box."""
+
+
+class StageSpec(Strict):
+    """What the show is judged against and what the controller aims at."""
+
+    geofence: GeofenceSpec
+    min_separation: PositiveM = 0.8
+    """Hard minimum distance between drones (m), judged by validate, simulate, fly."""
+    inflation: NonNegM = 0.3
+    """Added for the controller: d_safe = min_separation + inflation (m)."""
+    safety_model: Literal["velocity", "position"] = "velocity"
+    a_max: PositiveM | tuple[PositiveM, PositiveM, PositiveM] = 0.2
+    """a_max of the velocity-level constraint (m/s², eq. 10), one value or per axis."""
+    ground_z: Coord = 0.0
+    floor_release_height: NonNegM = 1.0
+
+    @model_validator(mode="after")
+    def _stage(self) -> StageSpec:
+        self.to_stage()
+        return self
+
+    def to_stage(self) -> Stage:
+        """The :class:`~showctl.stage.Stage`; raises ValueError (inverted fence, margin too big)."""
+        a = self.a_max if isinstance(self.a_max, tuple) else (self.a_max,) * 3
+        try:
+            return Stage(
+                geofence=Geofence(min_m=self.geofence.min, max_m=self.geofence.max),
+                fence_margin_m=self.geofence.margin,
+                min_separation_m=self.min_separation,
+                inflation_m=self.inflation,
+                safety_model=self.safety_model,
+                a_max_mps2=a,
+                ground_z_m=self.ground_z,
+                floor_release_height_m=self.floor_release_height,
+            )
+        except ValidationError as exc:
+            raise ValueError(exc.errors()[0]["msg"].removeprefix("Value error, ")) from None
+
+
+class GroupRange(Strict):
+    """Drones by index: ``range(start, stop, step)`` (stop exclusive, default: the fleet size)."""
+
+    start: int = Field(default=0, ge=0, le=MAX_DRONES)
+    stop: int | None = Field(default=None, ge=0, le=MAX_DRONES)
+    step: int = Field(default=1, ge=1, le=MAX_DRONES)
+
+
+class FleetSpec(Strict):
+    """The drones: how many or their names, the platform, and the homes."""
+
+    platform: str = Field(default="bebop2", min_length=1, max_length=4096)
+    """A built-in profile name or a profile YAML path."""
+    overrides: dict[str, float | int | bool | str] = Field(default_factory=dict)
+    """Profile fields replaced for this show, e.g. ``{max_horizontal_speed_mps: 3.0}``."""
+    count: int | None = Field(default=None, ge=1, le=MAX_DRONES)
+    names: list[str] | None = Field(default=None, min_length=1, max_length=MAX_DRONES)
+    home: FormationSpec | list[Vec3] | None = None
+    """Ground positions: a formation or a list (z must be the stage's ground). Default: a grid
+    spaced 2 m (or 1.5·d_safe if larger)."""
+    heading: float = Field(default=0.0, ge=-360, le=360)
+    """Yaw on the ground, degrees CCW from +x."""
+
+    @model_validator(mode="after")
+    def _count(self) -> FleetSpec:
+        if self.count is None and self.names is None:
+            raise ValueError("the fleet needs `count` or `names`")
+        if self.names is not None:
+            if self.count is not None and self.count != len(self.names):
+                raise ValueError(f"count {self.count} differs from the {len(self.names)} names")
+            if len(set(self.names)) != len(self.names):
+                raise ValueError("drone names must be unique")
+            if any(not n.strip() for n in self.names):
+                raise ValueError("drone names must not be empty")
+        if isinstance(self.home, list) and len(self.home) != self.n_drones:
+            raise ValueError(f"{len(self.home)} homes listed for {self.n_drones} drones")
+        return self
+
+    @property
+    def n_drones(self) -> int:
+        return len(self.names) if self.names is not None else int(self.count)  # type: ignore[arg-type]
+
+    @property
+    def drone_names(self) -> tuple[str, ...]:
+        if self.names is not None:
+            return tuple(self.names)
+        width = max(2, len(str(self.n_drones - 1)))
+        return tuple(f"d{i:0{width}d}" for i in range(self.n_drones))
+
+
+class ShowSpec(Strict):
+    """A whole show file.
+
+    The sequence starts at ``start`` (default: the first beat, ``music.offset``, or 0 s).
+    """
+
+    show: str = Field(min_length=1, max_length=200)
+    """The show's name."""
+    description: str = Field(default="", max_length=10_000)
+    music: MusicSpec | None = None
+    stage: StageSpec
+    fleet: FleetSpec
+    groups: dict[str, list[DroneRef] | GroupRange] = Field(default_factory=dict)
+    """Named subsets of drones: a list of names or 0-based indices, or ``{start, stop, step}``
+    over indices (``{start: 0, step: 2}`` = every other drone); ``all`` is predefined."""
+    formations: dict[str, FormationSpec] = Field(default_factory=dict)
+    cues: dict[str, TimePointValue] = Field(default_factory=dict)
+    """Named time points that ``at:`` may refer to."""
+    start: TimePointValue | None = None
+    sequence: list[Step] = Field(min_length=1, max_length=10_000)
+
+    _source: SourceMap = PrivateAttr(default_factory=SourceMap)
+
+    @property
+    def source(self) -> SourceMap:
+        """Where each node of this spec came from."""
+        return self._source
+
+    @property
+    def music_model(self) -> Music | None:
+        return None if self.music is None else self.music.to_music()
+
+    @model_validator(mode="after")
+    def _names(self) -> ShowSpec:
+        if "home" in self.formations:
+            raise ValueError("`home` is a built-in formation name (the fleet's homes); rename yours")
+        if "all" in self.groups:
+            raise ValueError("`all` is a built-in group name; rename yours")
+        return self
+
+    def start_s(self) -> float:
+        """Show time (s since the music starts) of the sequence's first step."""
+        from showctl.dsl.timing import parse_time_point
+
+        music = self.music_model
+        if self.start is None:
+            return music.offset_s if music else 0.0
+        value = self.cues.get(str(self.start), self.start) if isinstance(self.start, str) else self.start
+        try:
+            t = parse_time_point(value, music)
+        except TimingError as exc:
+            raise self._source.error(str(exc), ("start",)) from None
+        if not math.isfinite(t) or t < 0:
+            raise self._source.error("start must be a time at or after 0 s", ("start",))
+        return t
