@@ -231,21 +231,24 @@ class MavlinkFleet(Fleet):
 
     # --- threads -----------------------------------------------------------------------------
     def _receive_loop(self) -> None:
-        """One thread for every link: wait on all sockets, drain the ready ones (bounded)."""
-        by_fd = {}
-        for link in self._links:
-            fd = getattr(link.conn, "fd", None)
-            if fd is not None:
-                by_fd[fd] = link
-        polled = [link for link in self._links if getattr(link.conn, "fd", None) is None]
-        fds = list(by_fd)
+        """One thread for every link: wait on all sockets, drain the ready ones (bounded).
+
+        The descriptor map is rebuilt each pass: a TCP link that reconnects gets a new socket."""
         while not self._stop.is_set():
+            by_fd = {}
+            polled = []
+            for link in self._links:
+                fd = getattr(link.conn, "fd", None)
+                if isinstance(fd, int) and fd >= 0:
+                    by_fd[fd] = link
+                else:
+                    polled.append(link)
             try:
-                ready, _, _ = select.select(fds, [], [], 0.05) if fds else ([], [], [])
+                ready = select.select(list(by_fd), [], [], 0.05)[0] if by_fd else []
             except (OSError, ValueError):
                 self._stop.wait(0.05)
                 continue
-            if not fds:
+            if not by_fd:
                 self._stop.wait(0.01)
             for link in [by_fd[fd] for fd in ready] + polled:
                 self._drain(link)
@@ -268,7 +271,7 @@ class MavlinkFleet(Fleet):
                 self._dispatch(link, msgs)
 
     def _dispatch(self, link: _Link, msgs: list) -> None:
-        sysid = link.spec.system_id
+        sysid, compid = link.spec.system_id, link.spec.component_id
         arrival = self.clock()
         with link.cond:
             for msg in msgs:
@@ -276,7 +279,10 @@ class MavlinkFleet(Fleet):
                 if kind == "BAD_DATA":
                     link.bad_data += 1
                     continue
-                if msg.get_srcSystem() != sysid:
+                if msg.get_srcSystem() != sysid or msg.get_srcComponent() != compid:
+                    # Another vehicle, or another component of this one (a companion computer's
+                    # HEARTBEAT must not keep a dead autopilot's link "up"; a gimbal's ATTITUDE
+                    # is not the airframe's).
                     link.foreign_messages += 1
                     continue
                 if kind == "COMMAND_ACK":
@@ -324,9 +330,10 @@ class MavlinkFleet(Fleet):
         boot_ms = self._boot_ms()
         if self.command_mode == "attitude":
             yaw = np.empty(idx.size)
+            now = self.clock()
             for k, i in enumerate(idx):
                 with self._links[i].cond:
-                    yaw[k] = self._links[i].tracker.yaw_enu_rad
+                    yaw[k] = self._links[i].tracker.predicted_yaw_enu_rad(now)
             up = np.array([self._links[i].climb_max_mps for i in idx])
             dn = np.array([self._links[i].descent_max_mps for i in idx])
             ok = np.isfinite(cmd[idx]).all(axis=1) & np.isfinite(yaw)
@@ -361,7 +368,7 @@ class MavlinkFleet(Fleet):
         sysid, comp = link.spec.system_id, link.spec.component_id
         if self.command_mode == "attitude":
             with link.cond:
-                yaw = link.tracker.yaw_enu_rad
+                yaw = link.tracker.predicted_yaw_enu_rad(self.clock())
             if not math.isfinite(yaw):
                 link.skipped_setpoints += 1
                 return

@@ -262,6 +262,17 @@ class VehicleTracker:
             return self.external_pose.copy()
         return np.concatenate([self.position_enu_m, [self.yaw_enu_rad]])
 
+    def predicted_yaw_enu_rad(self, t_s: float, max_horizon_s: float = 0.2) -> float:
+        """The yaw now: the latest ATTITUDE yaw carried forward by its yaw rate over its age
+        (capped at ``max_horizon_s``), wrapped; the quaternion of an attitude command uses it so
+        that the vehicle is not pulled back toward where it pointed one latency ago. NaN before
+        the first ATTITUDE."""
+        if not math.isfinite(self.yaw_enu_rad):
+            return math.nan
+        age = min(max(t_s - self.attitude_stamp_s, 0.0), max_horizon_s)
+        rate = self.yaw_rate_enu_radps if math.isfinite(self.yaw_rate_enu_radps) else 0.0
+        return float(np.pi - np.mod(np.pi - (self.yaw_enu_rad + rate * age), 2.0 * np.pi))
+
     def on_ground(self) -> bool:
         if self.landed_state == codec.LANDED_ON_GROUND:
             return True

@@ -1,0 +1,56 @@
+"""The LP controller flying virtual drones through MAVLink: a positioning dropout hovers the drone
+(eq. 14) while its LOCAL_POSITION_NED keeps arriving; the other drone keeps flying."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from showctl.control import ControlInputs, ControllerConfig, LPController, SharedStates
+from showctl.platform.profile import load_profile
+from tests.mavlink.conftest import virtual_fleet, wait_for
+
+
+def test_dropout_over_mavlink_makes_the_lp_hover_that_drone() -> None:
+    profile = load_profile("bebop2")
+    cfg = ControllerConfig(profile=profile, d_safe_m=1.0, floor_release_height_m=0.0)
+    lp = LPController(cfg, backend="highs")
+    homes = np.array([[0.0, 0.0, 0.0], [0.0, 4.0, 0.0]])
+    with virtual_fleet(2, homes_m=homes) as (vd, fleet):
+        fleet.arm()
+        fleet.takeoff(1.0)
+        assert wait_for(lambda: np.all(fleet.read_state(fleet.clock()).pose[:, 2] > 0.9), 5.0)
+        t0 = fleet.clock()
+        start = fleet.read_state(t0).pose[:, :3].copy()
+        speed = 0.6  # both drones asked to fly east at 0.6 m/s
+        vd.schedule_dropout(0, vd.t_s + 0.8, vd.t_s + 10.0)
+        log = []
+        ev = threading.Event()
+        end = time.monotonic() + 2.6
+        while time.monotonic() < end:
+            t = fleet.clock()
+            s = fleet.read_state(t)
+            tau = t - t0
+            desired = np.column_stack([start[:, 0] + speed * tau, start[:, 1], start[:, 2], np.zeros(2)])
+            dvel = np.tile([speed, 0.0, 0.0, 0.0], (2, 1))
+            shared = SharedStates(np.arange(2), s.pose[:, :3], s.pose_stamp_s)
+            res = lp.step(ControlInputs(t, np.arange(2), s.pose, s.velocity, s.pose_stamp_s,
+                                        desired, dvel, shared))
+            fleet.send(t, res.command)
+            log.append((tau, res.fresh.copy(), s.velocity[:, 0].copy(), fleet.tracker(0).lpn_count))
+            ev.wait(cfg.dt_s)
+        fleet.emergency_stop()
+    tau = np.array([x[0] for x in log])
+    fresh = np.array([x[1] for x in log])
+    vx = np.array([x[2] for x in log])
+    lpn = np.array([x[3] for x in log])
+    before = (tau > 0.5) & (tau < 0.8)
+    stale = tau > 1.8  # a second into the dropout: braked, hovering
+    assert fresh[before].all()
+    assert not fresh[stale, 0].any() and fresh[stale, 1].all()
+    assert vx[before, 0].mean() > 0.3  # it was flying its trajectory
+    assert np.all(np.abs(vx[stale, 0]) < 0.15)  # now it hovers (brakes, then holds)
+    assert vx[stale, 1].mean() > 0.4  # the other drone flies on
+    assert lpn[stale][-1] > lpn[stale][0] + 10  # while LOCAL_POSITION_NED keeps arriving

@@ -1,0 +1,48 @@
+"""Virtual drones stepped by an injected clock (no real-time pacing of the simulation)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from showctl.fleet import mavlink_codec as codec
+from showctl.fleet.mavlink import open_connection
+from showctl.virtual import VirtualDrones
+from tests.mavlink.conftest import free_udp_ports, wait_for
+
+
+def test_injected_clock_steps_the_simulation_exactly() -> None:
+    now = [100.0]
+    port = free_udp_ports(1)
+    vd = VirtualDrones(1, port, clock=lambda: now[0], heartbeat_rate_hz=10.0)
+    gcs = open_connection(f"udpout:127.0.0.1:{port}", 255, 190)
+    try:
+        gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
+        gcs.mav.command_long_send(1, 1, codec.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert wait_for(lambda: vd.serve_once() is not None and vd.autopilot(0).armed, 2.0)
+        assert vd.t_s == 0.0  # the injected clock has not moved
+        tgt = codec.encode_attitude_command([0.0, 0.0, 0.6, 0.0], 0.0, 1.0, 0.8)
+        gcs.mav.set_attitude_target_send(0, 1, 1, tgt.type_mask, tgt.q_wxyz.tolist(), 0, 0, 0, tgt.thrust)
+        before = vd.vehicles[0].received
+        assert wait_for(lambda: vd.serve_once() is not None and vd.vehicles[0].received > before, 2.0)
+        for _ in range(100):  # 0.5 s of simulation in 5 ms steps
+            now[0] += 0.005
+            vd.serve_once()
+        assert abs(vd.sim.t_s - 0.5) < 1e-9
+        z = vd.truth()[0, 2]
+        assert 0.1 < z < 0.3  # climbing at 0.6 m/s through a 0.3 s vertical lag
+        kinds: set[str] = set()
+
+        def heard_all() -> bool:
+            while (msg := gcs.recv_match(blocking=False)) is not None:
+                kinds.add(msg.get_type())
+            return {"HEARTBEAT", "COMMAND_ACK", "LOCAL_POSITION_NED", "ATTITUDE",
+                    "EKF_STATUS_REPORT", "EXTENDED_SYS_STATE", "BATTERY_STATUS"} <= kinds
+
+        assert wait_for(heard_all, 2.0)
+        lpn = gcs.messages["LOCAL_POSITION_NED"]
+        # The vehicle clock is sim time + its boot offset (7 s for drone 0), NED z = −height.
+        assert 7480 <= lpn.time_boot_ms <= 7500
+        assert np.isclose(-lpn.z, z, atol=0.02)
+    finally:
+        gcs.close()
+        vd.stop()
