@@ -90,6 +90,11 @@ class Stage(BaseModel):
     """Which safe-distance and geofence constraints the LP uses (eq. 8–9 or 10–13)."""
     a_max_mps2: Vec3 = (0.2, 0.2, 0.2)
     """a_max of eq. 10 (velocity level)."""
+    peer_model: Literal["static", "relative", "reciprocal"] | None = None
+    """How the LP uses the peers' shared velocities (ControllerConfig.peer_model); None = showctl's
+    default. ``static`` is the paper's controller (positions only)."""
+    sidestep: bool | None = None
+    """The right-hand sidestep (ControllerConfig.sidestep_gain); None = showctl's default, False = off."""
     ground_z_m: float = 0.0
     """Ground level (z of the homes)."""
     floor_release_height_m: float = Field(default=1.0, ge=0)

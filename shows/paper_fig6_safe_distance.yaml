@@ -12,6 +12,8 @@ stage:
   inflation: 0.5                # d_safe = 2 m, the paper's safe distance
   safety_model: velocity
   a_max: 0.2
+  peer_model: static            # the paper's controller: only positions are shared
+  sidestep: false
 fleet:
   platform: bebop2
   names: [uav1, uav2]

@@ -10,6 +10,8 @@ stage:
   inflation: 0.5
   safety_model: velocity
   a_max: 0.2
+  peer_model: static            # the paper's controller: only positions are shared
+  sidestep: false
 fleet:
   platform: bebop2
   names: [uav1]

@@ -70,6 +70,11 @@ def validate(
         True, "--interference/--no-interference", help="Warn where the LP's safety constraints would be active."
     ),
     all_findings: bool = typer.Option(False, "--all", help="List every finding (default: the first 40)."),
+    rehearse_n: int = typer.Option(0, "--rehearse", min=0, help="Also fly the show N times in the simulator with the LP controllers."),
+    faults: str = typer.Option("stage", "--faults", help="Sensor/fault preset for the rehearsal."),
+    seed: int = typer.Option(0, "--seed", help="First seed of the rehearsal runs."),
+    processes: Optional[int] = typer.Option(None, "--processes", min=1, help="Parallel processes (default: all cores)."),
+    tune_a_max: Optional[float] = typer.Option(None, "--tune-a-max", help="Find the largest a_max whose Δd stays under this bound (m)."),
 ) -> None:
     """Pre-show clearance: prove separation, check fence and limits, warn where the LP would act.
 
@@ -82,12 +87,49 @@ def validate(
         report = validate_show(compiled, ValidateOptions(interference=interference))
     except ShowctlError as exc:
         raise fail(exc) from None
-    # Closed-loop rehearsal goes here: report.rehearsal = _run_rehearsal(compiled, ...).
+    if rehearse_n > 0:
+        try:
+            _run_rehearsal(compiled, report, rehearse_n, faults, seed, processes, tune_a_max, quiet=json_out)
+        except ShowctlError as exc:
+            raise fail(exc) from None
     if json_out:
         typer.echo(json.dumps(_finite(report.to_json_dict())))
     else:
         render_report(report, Console(), limit=None if all_findings else 40)
     raise typer.Exit(0 if report.clear else 1)
+
+
+def _run_rehearsal(compiled: Any, report: Any, n: int, faults: str, seed: int, processes: int | None,
+                   tune_bound: float | None, quiet: bool) -> None:
+    """Closed-loop rehearsal with a progress bar; fills ``report.rehearsal`` and adds an error
+    finding when a hard limit broke in any run."""
+    from rich.progress import Progress
+
+    from showctl.sim.presets import load_sensor_profile
+    from showctl.validate.rehearsal import rehearse, tune_a_max
+    from showctl.validate.report import Finding
+
+    load_sensor_profile(faults)  # a bad preset fails before any process starts
+    with Progress(console=Console(stderr=True), transient=True, disable=quiet) as progress:
+        task = progress.add_task(f"rehearsing {n} runs ({faults})", total=n)
+        res = rehearse(compiled, n, faults, seed, processes, progress=lambda: progress.advance(task))
+        data = res.to_json_dict()
+        if tune_bound is not None:
+            t2 = progress.add_task(f"tuning a_max (Δd ≤ {tune_bound} m)", total=None)
+            best, tried = tune_a_max(compiled, tune_bound, n, faults, seed, processes=processes,
+                                     progress=lambda: progress.advance(t2))
+            data["tune_a_max"] = {"bound_m": tune_bound, "best_a_max_mps2": best,
+                                  "tried": [{"a_max_mps2": a, "worst_d_safe_violation_m": d} for a, d in tried]}
+    report.rehearsal = data
+    if not res.hard_limits_held:
+        bad = [r for r in res.runs if not r.hard_limits_ok]
+        worst = min(r.min_separation_m for r in bad)
+        report.findings.append(Finding(
+            kind="rehearsal_hard_limit", severity="error",
+            message=f"{len(bad)} of {n} rehearsal runs ({faults}) broke a hard limit; closest {worst:.2f} m",
+            measured=worst, limit=res.min_separation_m, unit="m",
+            hint=f"raise the inflation to at least {res.recommended_inflation_m:.2f} m, lower a_max, or slow the move",
+        ))
 
 
 def render_report(report: Any, console: Console, limit: int | None = 40) -> None:
@@ -127,7 +169,26 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
     for f in report.errors[:10]:
         console.print(f"[red]•[/] {f.message}" + (f"\n  hint: {f.hint}" if f.hint else ""), highlight=False)
     if report.rehearsal is not None:
-        console.print_json(data=_finite(report.rehearsal))
+        _render_rehearsal(report.rehearsal, console)
+
+
+def _render_rehearsal(r: dict, console: Console) -> None:
+    t = Table(title=f"Closed-loop rehearsal: {r['n_runs']} runs, faults {r['faults']}, a_max {r['a_max_mps2']}")
+    t.add_column("figure")
+    t.add_column("value")
+    p99 = lambda v: "— (needs ≥ 100 runs)" if v is None else f"{v:.3f} m"  # noqa: E731
+    t.add_row("d_safe (controller)", f"{r['d_safe_m']:.2f} m; hard minimum {r['min_separation_m']:.2f} m")
+    t.add_row("worst d_safe violation Δd", f"{r['worst_d_safe_violation_m']:.3f} m")
+    t.add_row("p99 of per-run Δd", p99(r["p99_d_safe_violation_m"]))
+    t.add_row("worst inner-fence excursion", f"{r['worst_inner_fence_excursion_m']:.3f} m")
+    t.add_row("p99 of per-run fence excursion", p99(r["p99_inner_fence_excursion_m"]))
+    t.add_row("recommended inflation (Δd)", f"{r['recommended_inflation_m']:.3f} m")
+    t.add_row("hard limits held in every run", "[green]yes[/]" if r["hard_limits_held"] else "[red]no[/]")
+    if "tune_a_max" in r:
+        tu = r["tune_a_max"]
+        tried = ", ".join(f"{x['a_max_mps2']:g}→{x['worst_d_safe_violation_m']:.2f} m" for x in tu["tried"])
+        t.add_row(f"largest a_max with Δd ≤ {tu['bound_m']} m", f"{tu['best_a_max_mps2']} (tried {tried})")
+    console.print(t)
 
 
 def _finite(obj: Any) -> Any:

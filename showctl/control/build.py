@@ -121,6 +121,13 @@ def build_batch(
         fresh = np.isfinite(age) & (age <= config.localization_timeout_s)
 
     v_pid = rows.pid_velocity(pose, vel, dpose, dvel, p.kp_position_per_s, p.kd_velocity, config.feedforward)
+    if config.feedforward and config.accel_feedforward and inputs.desired_acceleration is not None:
+        acc = np.where(finite[:, None], inputs.desired_acceleration, 0.0)
+        acc = np.where(np.isfinite(acc), acc, 0.0)
+        lead = np.array([1.0 / p.ka_accel_per_s + p.attitude_lag_s] * 2 + [p.vertical_lag_s, p.yaw_lag_s])
+        if p.command_mode == "velocity":
+            lead = np.array([p.vertical_lag_s] * 3 + [p.yaw_lag_s])
+        v_pid = v_pid + acc * lead
     box_rot, lo, hi, kind = _hard_box(inputs, config, pose, vel)
 
     gate = np.asarray(p.gate_bound_M, dtype=float)
@@ -136,6 +143,7 @@ def build_batch(
     speed = vcap if speed_bound_mps is None else np.minimum(vcap, speed_bound_mps)
 
     parts_owner, parts_a, parts_b, parts_kind, parts_ref = [], [], [], [], []
+    sidestep_unsure = np.zeros(n, dtype=bool)
 
     # --- peers: safe distance (7)–(13) -------------------------------------------------------
     shared = inputs.shared
@@ -160,8 +168,13 @@ def build_batch(
         d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
         if config.safety_model == "velocity":
             a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s)
+            if config.peer_model != "static" and shared.velocities_mps is not None:
+                b = rows.shared_velocity_bound(
+                    b, normals, vel[i, :3], shared.velocities_mps[j],
+                    (inputs.t_s - shared.stamps_s[j]) <= config.localization_timeout_s, config.peer_model)
         else:
             a, b = rows.safe_distance_position_rows(normals, dist, d_safe, config.dt_s)
+
         parts_owner.append(i)
         parts_a.append(a)
         parts_b.append(b)
@@ -203,6 +216,17 @@ def build_batch(
             owner, a, b, skind, sref = owner[keep], a[keep], b[keep], skind[keep], sref[keep]
         order = np.argsort(owner, kind="stable")
         owner, a, b, skind, sref = owner[order], a[order], b[order], skind[order], sref[order]
+        if config.sidestep_gain > 0 and owner.size:
+            # The throttle is measured at v_pid brought into the hard box: there every pruned row is
+            # satisfied, so the sidestep does not depend on pruning (exactness is kept).
+            bp = np.einsum("nkj,nj->nk", box_rot, v_pid[:, :3])
+            v_ref = np.einsum("nkj,nk->nj", box_rot, np.clip(bp, lo[:, :3], hi[:, :3]))
+            sidestep_unsure = np.linalg.norm(v_ref, axis=1) > speed + 1e-9
+            peer = skind == int(Active.PEER)
+            scale = 1.0 if config.safety_model == "velocity" else config.dt_s
+            v_pid = v_pid.copy()
+            rows.add_sidestep(v_pid, owner[peer], a[peer], b[peer], a[peer] / scale, config.sidestep_gain,
+                              config.sidestep_max_mps, scale=scale, v_ref=v_ref)
     else:
         owner = np.zeros(0, np.int64)
         a = np.zeros((0, 3))
@@ -214,6 +238,6 @@ def build_batch(
     batch = LPBatch(
         v_pid=v_pid, omega=config.omega, box_rot=box_rot, lo=lo, hi=hi, box_kind=kind,
         gated=~fresh, soft_a=a, soft_b=b, soft_kind=skind, soft_ref=sref, soft_offsets=offsets,
-        n_candidates=n_candidates, speed_cap=vcap, speed_searched=speed,
+        n_candidates=n_candidates, speed_cap=vcap, speed_searched=np.where(sidestep_unsure, -1.0, speed),
     )
     return batch, finite, fresh

@@ -38,6 +38,10 @@ class ControllerConfig(BaseModel):
     """Control period Δt (the paper runs at 40 Hz)."""
     feedforward: bool = True
     """v_pid = v_d + K_P e + K_D ė (showctl's default) instead of the paper's K_P e + K_D ė."""
+    accel_feedforward: bool = True
+    """With feed-forward on and ẍ_d given, add ẍ_d · (1/K_a + attitude lag) horizontally and
+    ẍ_d · vertical lag vertically (ψ̈_d · yaw lag for yaw): the lead the model (17)–(20) and the
+    profile's response lags need so that v_e reaches v_d on time. Off = velocity feed-forward only."""
     fence: Geofence | None = None
     """The inner fence the controller works against; None = no geofence constraints."""
     ground_z_m: float = 0.0
@@ -45,12 +49,36 @@ class ControllerConfig(BaseModel):
     """The fence floor is left out while the drone or its setpoint is below ground + this."""
     prune_redundant: bool = True
     """Drop safe-distance rows that no feasible v can violate (exact; see rows.closing_speed_bound)."""
+    peer_model: Literal["static", "relative", "reciprocal"] = "relative"
+    """How a peer's shared velocity enters the velocity-level bound (10)–(13):
+    ``static`` = the paper (peers treated as standing still, only positions shared);
+    ``relative`` = the bound limits the *relative* closing speed, −(v − v_j)·n̂ ≤ v_next, each drone
+    taking all of the responsibility; ``reciprocal`` = each drone takes half of the change needed
+    (as ORCA does): −v·n̂ ≤ (c_i − c_j + v_next)/2 with c_i = −v_e·n̂, c_j = v_j·n̂. Peers whose
+    shared state is older than the localization timeout, or that share no velocity, are static.
+    Default ``relative``, chosen by `showctl bench safety` (docs/safety.md): it lets a line of
+    drones fly along itself at 2 m/s where ``reciprocal`` oscillated and ``static`` throttled."""
+    sidestep_gain: float = Field(default=3.0, ge=0)
+    """Right-hand rule: when a peer row would throttle v_pid by e (m/s), the tracking target moves
+    by gain·e to the drone's right of the peer (ẑ × n̂), so that head-on meetings resolve by both
+    drones sidestepping the same way instead of freezing. Only the objective's target moves; the
+    constraints and their guarantees are unchanged. 0 = off (the paper)."""
+    sidestep_max_mps: float = Field(default=2.0, ge=0)
+    """Largest sidestep added to the tracking target."""
 
     @model_validator(mode="after")
     def _check(self) -> ControllerConfig:
         if any(not math.isfinite(a) or a <= 0 for a in self.a_max_mps2):
             raise ValueError("a_max must be positive and finite")
         return self
+
+    @staticmethod
+    def paper(**overrides: Any) -> ControllerConfig:
+        """The paper's controller: static peers, no sidestep, no feed-forward."""
+        base: dict[str, Any] = dict(peer_model="static", sidestep_gain=0.0, feedforward=False,
+                                    accel_feedforward=False)
+        base.update(overrides)
+        return ControllerConfig(**base)
 
     @staticmethod
     def from_stage(stage: Stage, profile: PlatformProfile, **overrides: Any) -> ControllerConfig:
@@ -64,5 +92,9 @@ class ControllerConfig(BaseModel):
             ground_z_m=stage.ground_z_m,
             floor_release_height_m=stage.floor_release_height_m,
         )
+        if stage.peer_model is not None:
+            base["peer_model"] = stage.peer_model
+        if stage.sidestep is False:
+            base["sidestep_gain"] = 0.0
         base.update(overrides)
         return ControllerConfig(**base)

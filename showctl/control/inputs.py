@@ -74,6 +74,7 @@ class ControlInputs:
         desired_pose: (N, 4) x_d from the trajectory.
         desired_velocity: (N, 4) v_d = ẋ_d, exact.
         shared: positions the other drones shared.
+        desired_acceleration: (N, 4) ẍ_d, exact, or None (used by the acceleration feed-forward).
     """
 
     t_s: float
@@ -84,6 +85,7 @@ class ControlInputs:
     desired_pose: np.ndarray
     desired_velocity: np.ndarray
     shared: SharedStates
+    desired_acceleration: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
@@ -100,6 +102,11 @@ class ControlInputs:
             if arr.shape != shape:
                 raise ShapeError(f"{name} must have shape {shape} for {n} drones, got {arr.shape}")
             object.__setattr__(self, name, arr)
+        if self.desired_acceleration is not None:
+            acc = np.asarray(self.desired_acceleration, dtype=float)
+            if acc.shape != (n, 4):
+                raise ShapeError(f"desired_acceleration must have shape {(n, 4)}, got {acc.shape}")
+            object.__setattr__(self, "desired_acceleration", acc)
         if not isinstance(self.shared, SharedStates):
             raise ShapeError("shared must be a SharedStates")
 

@@ -99,7 +99,8 @@ class LPBatch:
     speed_cap: np.ndarray = field(default=None)  # type: ignore[assignment]
     """(N,) the fastest translational speed the hard box allows."""
     speed_searched: np.ndarray = field(default=None)  # type: ignore[assignment]
-    """(N,) the speed the peer search assumed (exact when the optimum is no faster)."""
+    """(N,) the speed the peer search assumed (exact when the optimum is no faster; −1 when the
+    sidestep reference was faster than the search, which forces the full search)."""
 
     @property
     def n(self) -> int:

@@ -272,3 +272,63 @@ def closing_speed_bound(
     """
     bn = normals @ box_rows.T  # components of n̂ in the box's coordinates
     return np.maximum(-bn * box_lo, -bn * box_hi).sum(axis=1)
+
+
+def shared_velocity_bound(
+    b: np.ndarray, normals: np.ndarray, own_velocity_mps: np.ndarray, peer_velocity_mps: np.ndarray,
+    peer_fresh: np.ndarray, model: str,
+) -> np.ndarray:
+    """Velocity-level rows (b = −v_next) with the peers' shared velocities (beyond the paper).
+
+    With c_i = −v_e·n̂ (own closing speed now) and c_j = v_j·n̂ (the peer's closing speed towards
+    the drone):
+
+    * ``relative``: −(v − v_j)·n̂ ≤ v_next, i.e. b' = −v_next + c_j;
+    * ``reciprocal``: −v·n̂ ≤ (c_i − c_j + v_next)/2, i.e. b' = −(c_i − c_j + v_next)/2 — if both
+      drones do this, the relative closing speed meets v_next exactly (ORCA's half responsibility).
+
+    Rows whose peer is not fresh keep the static bound.
+
+    Args:
+        b: (m,) static rows' right-hand sides (−v_next).
+        normals: (m, 3); own_velocity_mps: (m, 3) the owner's v_e per row; peer_velocity_mps: (m, 3);
+        peer_fresh: (m,) bool.
+    """
+    v_next = -b
+    c_j = np.einsum("mj,mj->m", peer_velocity_mps, normals)
+    if model == "relative":
+        out = -(v_next - c_j)
+    elif model == "reciprocal":
+        c_i = -np.einsum("mj,mj->m", own_velocity_mps, normals)
+        out = -(c_i - c_j + v_next) / 2.0
+    else:
+        raise ValueError(f"unknown peer model {model!r}")
+    ok = peer_fresh & np.isfinite(out)
+    return np.where(ok, out, b)
+
+
+def add_sidestep(
+    v_pid: np.ndarray, owner: np.ndarray, a: np.ndarray, b: np.ndarray, normals: np.ndarray,
+    gain: float, max_mps: float, scale: float = 1.0, v_ref: np.ndarray | None = None,
+) -> None:
+    """Right-hand rule: move each drone's tracking target to the right of the peers that throttle it.
+
+    For a row a·v + ε ≥ b, v_pid violates it by e = (b − a·v_pid)/scale (m/s). The target moves by
+    gain·e along t̂ = ẑ × n̂ (horizontal, the drone's right when it faces the peer), summed over
+    rows and capped at ``max_mps``. Modifies ``v_pid`` (N, 4) in place. ``v_ref`` (N, 3) is where
+    the throttle is measured (default: v_pid itself).
+    """
+    if owner.size == 0:
+        return
+    ref = v_pid[:, :3] if v_ref is None else v_ref
+    excess = np.maximum(0.0, (b - np.einsum("mj,mj->m", a, ref[owner])) / scale)
+    if not np.any(excess > 0):
+        return
+    tangent = np.column_stack([-normals[:, 1], normals[:, 0]])  # ẑ × n̂, horizontal part
+    norm = np.linalg.norm(tangent, axis=1)
+    tangent = tangent / np.where(norm > 1e-9, norm, 1.0)[:, None] * (norm > 1e-9)[:, None]
+    push = np.zeros((v_pid.shape[0], 2))
+    np.add.at(push, owner, gain * excess[:, None] * tangent)
+    mag = np.linalg.norm(push, axis=1)
+    push *= np.minimum(1.0, max_mps / np.maximum(mag, 1e-12))[:, None]
+    v_pid[:, :2] += push

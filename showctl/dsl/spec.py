@@ -64,6 +64,11 @@ class StageSpec(Strict):
     safety_model: Literal["velocity", "position"] = "velocity"
     a_max: PositiveM | tuple[PositiveM, PositiveM, PositiveM] = 0.2
     """a_max of the velocity-level constraint (m/s², eq. 10), one value or per axis."""
+    peer_model: Literal["static", "relative", "reciprocal"] | None = None
+    """How the controllers use the velocities the drones share: ``static`` = the paper (positions
+    only), ``relative`` (showctl's default) or ``reciprocal`` (each takes half, as ORCA)."""
+    sidestep: bool | None = None
+    """The right-hand sidestep that resolves head-on meetings (default on; off = the paper)."""
     ground_z: Coord = 0.0
     floor_release_height: NonNegM = 1.0
 
@@ -85,6 +90,8 @@ class StageSpec(Strict):
                 a_max_mps2=a,
                 ground_z_m=self.ground_z,
                 floor_release_height_m=self.floor_release_height,
+                peer_model=self.peer_model,
+                sidestep=self.sidestep,
             )
         except ValidationError as exc:
             raise ValueError(exc.errors()[0]["msg"].removeprefix("Value error, ")) from None

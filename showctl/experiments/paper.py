@@ -37,6 +37,8 @@ def constant_speed_line(start: np.ndarray, goal: np.ndarray, speed_mps: float, t
 # --- Fig. 6/7: safe distance -------------------------------------------------------------------
 
 FIG7_D_SAFE_M = 2.0
+PAPER_CONTROLLER = {"peer_model": "static", "sidestep_gain": 0.0, "accel_feedforward": False}
+"""The paper's LP: only positions shared, no sidestep (feed-forward is set off separately)."""
 
 
 def fig7_show(speed_mps: float, duration_s: float = 25.0) -> CompiledShow:
@@ -70,7 +72,8 @@ def run_fig7(presets=("paper", "ideal"), speeds=(1.0, 2.0, 3.0), models=("positi
             for v in speeds:
                 show = fig7_show(v, duration_s)
                 res = simulate_show(show, SimulationConfig(faults=preset, seed=seed, safety_model=model,
-                                                           feedforward=False, predict_velocity=predict_velocity),
+                                                           feedforward=False, predict_velocity=predict_velocity,
+                                                           controller_overrides=PAPER_CONTROLLER),
                                     keep_records=True)
                 t = np.array([r.t_s for r in res.records])
                 p = np.array([r.true_pose[:, :3] for r in res.records])
@@ -125,7 +128,7 @@ def run_geofence(presets=("paper", "ideal"), a_values=(0.2, 0.4, 0.6, 0.8), spee
             for k in range(trials):
                 res = simulate_show(geofence_show(v), SimulationConfig(
                     faults=preset, seed=seed + k, a_max_mps2=(a, a, a), feedforward=False,
-                    predict_velocity=predict_velocity), keep_records=True)
+                    predict_velocity=predict_velocity, controller_overrides=PAPER_CONTROLLER), keep_records=True)
                 t, dist, worst = _violation(res)
                 viol.append(worst)
                 if k == 0:

@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from showctl.compiled import CompiledShow
 from showctl.control import ControlInputs, LPController
+from showctl.control.fallback import braking_command
 from showctl.fleet.base import Fleet
 from showctl.localization import predict_poses
 from showctl.localization.velocity import CommandHistory, predict_velocity
@@ -58,9 +59,25 @@ class RunOptions:
     handover_descent_mps: float = 0.3
     start_s: float = 0.0
     end_s: float | None = None
+    share_intent: bool = True
+    """Share the velocity each controller commands for the next step (its intent) rather than its
+    lagging estimate: peers that accelerate together then see no closing speed (issue 9)."""
     predict_velocity: bool = True
     """Bring late velocity estimates to the tick by replaying the commands sent since (showctl's
     default; off = the paper's controller, which uses the estimate as it arrives)."""
+    rejoin_speed_mps: float = 0.5
+    """After ``resume``, a held drone's target moves from where it held to its trajectory at most
+    this fast (then follows the trajectory again)."""
+    rejoin_yaw_rate_radps: float = 0.5
+    """The same bound for the yaw of the target while rejoining."""
+    land_outside_fence: bool = False
+    """Land (in place, through the controller) a drone found outside the outer fence (fly)."""
+    deadline_hover: bool = False
+    """Real time: a tick that starts more than one period late means the vehicles reused their
+    last command once; at the second late tick in a row the drones are sent the braking (hover)
+    command instead of the LP's (fly)."""
+    link_lost_after_s: float | None = None
+    """A drone whose link has been down this long is marked LOST (None = never; fly sets it)."""
 
 
 @dataclass
@@ -71,6 +88,12 @@ class OperatorCommands:
     land_all: bool = False
     hold: set[int] = field(default_factory=set)
     land: set[int] = field(default_factory=set)
+    resume_all: bool = False
+    """Held drones rejoin their trajectories at ``RunOptions.rejoin_speed_mps``."""
+    resume: set[int] = field(default_factory=set)
+    stop_all: bool = False
+    """Emergency stop: cut the motors (the drones fall). The caller confirms first."""
+    stop: set[int] = field(default_factory=set)
 
 
 class ShowRunner:
@@ -85,7 +108,7 @@ class ShowRunner:
     """
 
     def __init__(self, show: CompiledShow, fleet: Fleet, controller: LPController,
-                 options: RunOptions | None = None, clock=None) -> None:
+                 options: RunOptions | None = None, clock=None, bus=None) -> None:
         if fleet.n_drones != show.n_drones:
             from showctl.errors import FleetError
 
@@ -97,8 +120,11 @@ class ShowRunner:
         self.options = options or RunOptions()
         self.clock = clock or FastClock()
         n = show.n_drones
-        self.bus = InProcessBus(n, peer_max_speed_mps=show.profile.max_horizontal_speed_mps,
-                                silent_after_s=controller.config.localization_timeout_s)
+        # any object with publish(mask, pos, vel, stamps) and snapshot(t) -> SharedStates
+        # (showctl agent passes a Zenoh bus)
+        self.bus = bus if bus is not None else InProcessBus(
+            n, peer_max_speed_mps=show.profile.max_horizontal_speed_mps,
+            silent_after_s=controller.config.localization_timeout_s)
         self.mode = np.full(n, int(DroneMode.SHOW), dtype=np.int64)
         self.events: list[Event] = []
         self.operator = OperatorCommands()
@@ -112,6 +138,15 @@ class ShowRunner:
         self._traj_end = np.array([t.end_s for t in show.trajectories.trajectories])
         self.summary: RunSummary | None = None
         self._history = CommandHistory(dt_s=self.options.dt_s)
+        self._rejoin = np.zeros(n, dtype=bool)
+        self._rejoin_ref = np.full((n, 4), np.nan)
+        self._link_was_ok = np.ones(n, dtype=bool)
+        self._link_down_since = np.full(n, np.nan)
+        self._late_streak = 0
+        self.last_state = None
+        self.end_when_settled = False
+        """End as soon as every drone is down, before the show's end (fly sets it on quit)."""
+        """The FleetState of the latest tick (link, battery, on_ground for the dashboard)."""
 
     # ------------------------------------------------------------------------------------------
     def _event(self, t_s: float, kind: EventKind, drones=(), message: str = "", value=float("nan"),
@@ -149,14 +184,39 @@ class ShowRunner:
         self._in_dsafe, self._in_violation = now_dsafe, now_viol
         return nearest, pair
 
-    def _targets(self, t_s: float, est: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _targets(self, t_s: float, est: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         traj = self.show.trajectories
         dpose = traj.evaluate(t_s, 0)
         dvel = traj.evaluate(t_s, 1)
+        dacc = traj.evaluate(t_s, 2)
+        rejoin = self._rejoin & (self.mode == int(DroneMode.SHOW))
+        if rejoin.any():
+            # the target walks from the hold pose to the trajectory at a bounded speed
+            ref = self._rejoin_ref[rejoin]
+            gap = dpose[rejoin, :3] - ref[:, :3]
+            dist = np.linalg.norm(gap, axis=1)
+            step = self.options.rejoin_speed_mps * self.options.dt_s
+            scale = np.minimum(1.0, step / np.maximum(dist, 1e-12))
+            dyaw = (dpose[rejoin, 3] - ref[:, 3] + np.pi) % (2 * np.pi) - np.pi
+            ystep = self.options.rejoin_yaw_rate_radps * self.options.dt_s
+            new = ref.copy()
+            new[:, :3] += gap * scale[:, None]
+            new[:, 3] += np.clip(dyaw, -ystep, ystep)
+            caught = (dist <= step) & (np.abs(dyaw) <= ystep)
+            vel_ref = np.zeros((new.shape[0], 4))
+            vel_ref[:, :3] = gap * scale[:, None] / self.options.dt_s
+            vel_ref[:, 3] = np.clip(dyaw, -ystep, ystep) / self.options.dt_s
+            idx = np.flatnonzero(rejoin)
+            dpose[idx[~caught]] = new[~caught]
+            dvel[idx[~caught]] = vel_ref[~caught]
+            dacc[idx[~caught]] = 0.0
+            self._rejoin_ref[idx] = new
+            self._rejoin[idx[caught]] = False
         holding = self.mode == int(DroneMode.HOLD)
         if holding.any():
             dpose[holding] = self._hold_pose[holding]
             dvel[holding] = 0.0
+            dacc[holding] = 0.0
         landing = self.mode == int(DroneMode.LANDING)
         if landing.any():
             # land in place through the controllers: descend at the handover speed
@@ -165,21 +225,41 @@ class ShowRunner:
             dpose[landing] = target
             dvel[landing] = 0.0
             dvel[landing, 2] = -self.options.handover_descent_mps
-        return dpose, dvel
+            dacc[landing] = 0.0
+        return dpose, dvel, dacc
 
     def _apply_operator(self, t_s: float, est: np.ndarray) -> None:
         op = self.operator
         flying = (self.mode == int(DroneMode.SHOW)) | (self.mode == int(DroneMode.HOLD))
         hold = set(op.hold) | (set(np.flatnonzero(flying).tolist()) if op.hold_all else set())
         land = set(op.land) | (set(np.flatnonzero(flying).tolist()) if op.land_all else set())
+        stop = set(op.stop) | (set(range(self.show.n_drones)) if op.stop_all else set())
+        stop = {i for i in stop if self.mode[i] != int(DroneMode.STOPPED)}
+        if stop:
+            for i in sorted(stop):
+                self.mode[i] = int(DroneMode.STOPPED)
+                self._event(t_s, EventKind.OPERATOR, (i,), f"EMERGENCY STOP {self.show.drone_names[i]}: motors cut")
+            _cut_motors(self.fleet, t_s, sorted(stop))
+        held = self.mode == int(DroneMode.HOLD)
+        resume = set(op.resume) | (set(np.flatnonzero(held).tolist()) if op.resume_all else set())
+        for i in sorted(resume - hold - land - stop):
+            if self.mode[i] == int(DroneMode.HOLD):
+                self.mode[i] = int(DroneMode.SHOW)
+                self._rejoin[i] = True
+                self._rejoin_ref[i] = self._hold_pose[i]
+                self._event(t_s, EventKind.OPERATOR, (i,), f"resume {self.show.drone_names[i]}")
+        land -= stop
+        hold -= stop
         for i in sorted(hold - land):
             if self.mode[i] == int(DroneMode.SHOW):
                 self.mode[i] = int(DroneMode.HOLD)
+                self._rejoin[i] = False
                 self._hold_pose[i] = est[i]
                 self._event(t_s, EventKind.OPERATOR, (i,), f"hold {self.show.drone_names[i]}")
         for i in sorted(land):
             if self.mode[i] in (int(DroneMode.SHOW), int(DroneMode.HOLD)):
                 self.mode[i] = int(DroneMode.LANDING)
+                self._rejoin[i] = False
                 self._hold_pose[i] = est[i]
                 self._event(t_s, EventKind.OPERATOR, (i,), f"land {self.show.drone_names[i]}")
         self.operator = OperatorCommands()
@@ -209,6 +289,7 @@ class ShowRunner:
                 vel = predict_velocity(vel, state.velocity_stamp_s, t, self._history, cfg.profile)
             est = predict_poses(state.pose, state.pose_stamp_s, vel, t, cfg.localization_timeout_s)
             self._apply_operator(t, est)
+            self._links(t, state, est)
 
             # landing handover: the end of the trajectory near the ground goes to the autopilot
             done = (t >= self._traj_end) | (self.mode == int(DroneMode.LANDING))
@@ -219,11 +300,12 @@ class ShowRunner:
                 for i in np.flatnonzero(hand):
                     self._event(t, EventKind.DRONE_LANDED, (i,), f"{show.drone_names[i]} handed to the autopilot to land")
 
-            dpose, dvel = self._targets(t, est)
+            dpose, dvel, dacc = self._targets(t, est)
             control = np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)]) & state.link_ok
             shared = self.bus.snapshot(t)
             inputs = ControlInputs(t, ids[control], est[control], vel[control],
-                                   state.pose_stamp_s[control], dpose[control], dvel[control], shared)
+                                   state.pose_stamp_s[control], dpose[control], dvel[control], shared,
+                                   dacc[control])
             command = np.zeros((n, 4))
             lp_v = np.zeros((n, 4))
             status = np.full(n, int(LPStatus.NOT_RUN), dtype=np.int64)
@@ -241,14 +323,24 @@ class ShowRunner:
                 fell = np.isin(res.status, _FALLBACKS)
                 if fell.any():
                     idx = np.flatnonzero(control)
-                    for k in np.flatnonzero(fell):
-                        self._event(t, EventKind.FALLBACK, (idx[k],), f"{show.drone_names[idx[k]]}: {res.reasons[k]}")
+                    for j in np.flatnonzero(fell):  # not k: k counts the ticks
+                        self._event(t, EventKind.FALLBACK, (idx[j],), f"{show.drone_names[idx[j]]}: {res.reasons[j]}")
+            self._late_streak = self._late_streak + 1 if late > opts.dt_s else 0
+            if self._late_streak == 1:
+                self._event(t, EventKind.DEADLINE_MISS, (), f"control tick {late * 1e3:.1f} ms late: the last command was reused",
+                            late, opts.dt_s)
+            elif self._late_streak >= 2 and opts.deadline_hover and control.any():
+                command[control] = braking_command(est[control], vel[control], cfg.profile)
+                if self._late_streak == 2:
+                    self._event(t, EventKind.DEADLINE_MISS, (), "second late tick in a row: hovering until the loop catches up",
+                                late, opts.dt_s)
             autopilot = self.mode == int(DroneMode.LANDED)
             command[autopilot] = 0.0
             command[autopilot & ~state.on_ground, 2] = -opts.handover_descent_mps
             self.fleet.send(t, command, control | autopilot)
             self._history.add(t, command, est[:, 3])
-            self.bus.publish(control, est[:, :3], vel[:, :3], state.pose_stamp_s)
+            shared_v = np.where(control[:, None] & opts.share_intent, lp_v[:, :3], vel[:, :3])
+            self.bus.publish(control, est[:, :3], shared_v, state.pose_stamp_s)
 
             # localization transitions
             lost_now = self._was_fresh & ~fresh & control
@@ -272,6 +364,11 @@ class ShowRunner:
             for i in np.flatnonzero(out_now & ~self._outside):
                 self._event(t, EventKind.FENCE_VIOLATION, (i,), f"{show.drone_names[i]} outside the geofence by {fence_out[i]:.2f} m",
                             fence_out[i], 0.0)
+            if opts.land_outside_fence:
+                for i in np.flatnonzero(out_now & np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD)])):
+                    if i not in self.operator.land:
+                        self.operator.land.add(int(i))
+                        self._event(t, EventKind.INFO, (i,), f"{show.drone_names[i]} outside the outer fence: landing it in place")
             self._outside = out_now
             tracking = np.linalg.norm(judge[:, :3] - show.trajectories.evaluate(t, 0)[:, :3], axis=1)
             tracked = self.mode == int(DroneMode.SHOW)
@@ -285,13 +382,40 @@ class ShowRunner:
                 n_constraints=n_rows, solve_time_s=solve_s, mode=self.mode.copy(), nearest_m=nearest,
                 deadline_missed=bool(late > opts.dt_s),
             )
+            self.last_state = state
             yield rec
             k += 1
-            settled = np.all((self.mode == int(DroneMode.LANDED)) & state.on_ground)
-            if t >= end and (settled or t >= deadline):
+            down = np.isin(self.mode, [int(DroneMode.LANDED), int(DroneMode.STOPPED)]) & state.on_ground
+            settled = np.all(down | (self.mode == int(DroneMode.LOST)))
+            if (t >= end or self.end_when_settled) and (settled or t >= deadline):
                 break
         landed = int(np.sum(state.on_ground))
         self.summary = self._summary.finish(time.perf_counter() - wall0, landed, len(self.events))
+
+    def _links(self, t_s: float, state, est: np.ndarray) -> None:
+        """Link-loss events; a drone down longer than ``link_lost_after_s`` is marked LOST, and
+        held in place when its link comes back."""
+        ok = np.asarray(state.link_ok, dtype=bool)
+        names = self.show.drone_names
+        for i in np.flatnonzero(self._link_was_ok & ~ok):
+            self._link_down_since[i] = t_s
+            self._event(t_s, EventKind.LINK_LOST, (i,), f"{names[i]}: link lost (the others keep clear of its last position)")
+        for i in np.flatnonzero(~self._link_was_ok & ok):
+            self._link_down_since[i] = np.nan
+            self._event(t_s, EventKind.LINK_REGAINED, (i,), f"{names[i]}: link back")
+            if self.mode[i] == int(DroneMode.LOST):
+                self.mode[i] = int(DroneMode.HOLD)
+                self._hold_pose[i] = est[i]
+                self._event(t_s, EventKind.OPERATOR, (i,), f"hold {names[i]} (link back after loss)")
+        self._link_was_ok = ok.copy()
+        limit = self.options.link_lost_after_s
+        if limit is not None:
+            flying = np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)])
+            lost = flying & ~ok & (t_s - self._link_down_since >= limit)
+            for i in np.flatnonzero(lost):
+                self.mode[i] = int(DroneMode.LOST)
+                self._event(t_s, EventKind.LINK_LOST, (i,), f"{names[i]}: no link for {limit:.1f} s, declared lost "
+                            "(its own failsafe acts)")
 
     def run(self, on_tick: Callable[[TickRecord], None] | None = None, keep_records: bool = False) -> tuple[RunSummary, list[TickRecord]]:
         """Run to the end. Returns the summary and, with ``keep_records``, every record."""
@@ -303,6 +427,19 @@ class ShowRunner:
                 kept.append(rec)
         assert self.summary is not None
         return self.summary, kept
+
+
+def _cut_motors(fleet: Fleet, t_s: float, drones: list[int]) -> None:
+    """Emergency stop through whatever the backend offers: MAVLink force-disarm, or the
+    simulator's motors-off."""
+    stop = getattr(fleet, "emergency_stop", None)
+    if callable(stop):
+        stop(drones)
+        return
+    responding = getattr(fleet, "stop_responding", None)
+    if callable(responding):
+        for i in drones:
+            responding(int(i), t_s, "motors_off", link_lost=False)
 
 
 def _outside_box(p: np.ndarray, lo, hi, skip_floor: np.ndarray) -> np.ndarray:

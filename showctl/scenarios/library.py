@@ -50,7 +50,9 @@ class Scenario:
             self.measure = np.arange(self.show.n_drones)
 
 
-def _stage(points: np.ndarray, pad_m: float = 4.0, a_max=(0.2, 0.2, 0.2)) -> Stage:
+def _stage(points: np.ndarray, pad_m: float = 12.0, a_max=(0.2, 0.2, 0.2)) -> Stage:
+    # the fence stays beyond the stopping distance at 2 m/s with a_max 0.2 (10 m), so the
+    # scenarios measure drone-drone conflicts, not the fence
     lo = points.min(axis=0) - pad_m
     hi = points.max(axis=0) + pad_m
     lo[2] = 0.0

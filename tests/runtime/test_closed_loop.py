@@ -80,7 +80,8 @@ def _line(x0, x1, speed, z, t_end):
 def test_head_on_at_1mps_keeps_1_75m_and_settles_without_oscillating():
     # two drones 10 m apart fly at each other at 1 m/s each, d_safe 2 m, velocity level, a_max 0.2
     show = make_show([_line(-5, 5, 1.0, 1.5, 20.0), _line(5, -5, 1.0, 1.5, 20.0)], stage=STAGE)
-    _, summary, recs = run(show, [[-5, 0, 1.5], [5, 0, 1.5]])
+    # the paper's peer model (positions only, no sidestep): the drones stop at d_safe and stay
+    _, summary, recs = run(show, [[-5, 0, 1.5], [5, 0, 1.5]], peer_model="static", sidestep_gain=0.0)
     t = np.array([r.t_s for r in recs])
     d = np.linalg.norm(series(recs, "true_pose", 0)[:, :3] - series(recs, "true_pose", 1)[:, :3], axis=1)
     assert d.min() >= 1.75
@@ -114,3 +115,13 @@ def test_same_seed_same_run():
     c = series(run(show, homes, faults="lab", seed=6)[2], "true_pose")
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_head_on_default_controller_passes_safely():
+    # showctl's default (shared velocities, right-hand sidestep) resolves the same meeting
+    show = make_show([_line(-5, 5, 1.0, 1.5, 20.0), _line(5, -5, 1.0, 1.5, 20.0)], stage=STAGE)
+    _, summary, recs = run(show, [[-5, 0, 1.5], [5, 0, 1.5]])
+    p0, p1 = series(recs, "true_pose", 0)[:, :3], series(recs, "true_pose", 1)[:, :3]
+    d = np.linalg.norm(p0 - p1, axis=1)
+    assert d.min() >= 1.75
+    assert p0[-1, 0] > 4.5 and p1[-1, 0] < -4.5  # they swapped places

@@ -1,0 +1,77 @@
+"""Closed-loop safety scenarios held as regression tests (issue 9): bounds, no timings."""
+
+import numpy as np
+import pytest
+
+from showctl.bench.safety import run_lp
+from showctl.control import ControllerConfig
+from showctl.scenarios.library import antipodal_swap, line_flying_together
+
+
+def _cfg(sc, **upd):
+    return ControllerConfig.from_stage(sc.show.stage, sc.show.profile).model_copy(update=upd)
+
+
+@pytest.fixture(scope="module")
+def swap8():
+    return antipodal_swap(8, 6.0, 8.0, name="swap8")
+
+
+def test_paper_controller_freezes_in_the_swap(swap8):
+    # the known limit of the paper's model: head-on drones stop (nothing pushes sideways)
+    r = run_lp(swap8, _cfg(swap8, peer_model="static", sidestep_gain=0.0), "paper")
+    assert r.arrived_share <= 0.25
+    assert r.hard_violations == 0
+
+
+def test_default_controller_resolves_the_swap(swap8):
+    r = run_lp(swap8, _cfg(swap8), "showctl")
+    assert r.arrived_share == 1.0
+    assert r.min_separation_m >= 0.95  # 0.95 d_safe
+    assert r.hard_violations == 0
+
+
+def test_line_flies_along_itself_at_2mps():
+    sc = line_flying_together()
+    paper = run_lp(sc, _cfg(sc, peer_model="static", sidestep_gain=0.0), "paper")
+    ours = run_lp(sc, _cfg(sc), "showctl")
+    assert paper.tracking_rms_m > 2.0  # throttled by the static-peer view
+    assert ours.tracking_rms_m < 0.2
+    assert ours.arrived_share == 1.0
+    assert ours.min_separation_m >= 1.0 and ours.hard_violations == 0
+    assert ours.peak_speed_mps < 3.0
+
+
+def test_sidestep_only_moves_the_target():
+    from showctl.control import ControlInputs, LPController, SharedStates
+
+    cfg = ControllerConfig(d_safe_m=1.0)
+    # head-on: peer 1.5 m ahead (+x), both flying at each other
+    shared = SharedStates(np.array([1]), np.array([[1.5, 0, 2]]), np.zeros(1), np.array([[-1.0, 0, 0]]))
+    inp = ControlInputs(0.0, np.array([0]), np.array([[0, 0, 2, 0.0]]), np.array([[1.0, 0, 0, 0]]), np.zeros(1),
+                        np.array([[3, 0, 2, 0.0]]), np.array([[1.0, 0, 0, 0]]), shared)
+    with_side = LPController(cfg).step(inp)
+    without = LPController(cfg.model_copy(update={"sidestep_gain": 0.0})).step(inp)
+    # same constraint rows, only the target moved: to the right of +x is −y
+    np.testing.assert_allclose(with_side.batch.soft_b, without.batch.soft_b)
+    assert with_side.batch.v_pid[0, 1] < without.batch.v_pid[0, 1]
+    assert with_side.velocity[0, 1] < -1e-3
+
+
+def test_relative_bound_hand_number():
+    from showctl.control import rows
+
+    # peer 1.5 m ahead (+x) flying away at 2 m/s, own drone at 2 m/s: n̂ = (−1, 0, 0)
+    n = np.array([[-1.0, 0, 0]])
+    b_static = np.array([-(np.sqrt(2 * 0.2 * 0.5) - 0.2 / 40)])
+    b_rel = rows.shared_velocity_bound(b_static, n, np.array([[2.0, 0, 0]]), np.array([[2.0, 0, 0]]),
+                                       np.array([True]), "relative")
+    # −(v − v_j)·n̂ ≤ v_next → v_x ≤ v_next + 2
+    assert -b_rel[0] == pytest.approx(-b_static[0] + 2.0)
+    b_rec = rows.shared_velocity_bound(b_static, n, np.array([[2.0, 0, 0]]), np.array([[2.0, 0, 0]]),
+                                       np.array([True]), "reciprocal")
+    # (c_i − c_j + v_next)/2 with c_i = 2, c_j = −2
+    assert -b_rec[0] == pytest.approx((2 + 2 - b_static[0]) / 2)
+    stale = rows.shared_velocity_bound(b_static, n, np.array([[2.0, 0, 0]]), np.array([[2.0, 0, 0]]),
+                                       np.array([False]), "relative")
+    assert stale[0] == b_static[0]
