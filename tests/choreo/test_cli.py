@@ -72,7 +72,6 @@ def test_missing_file_and_bad_options(tmp_path: Path) -> None:
 
 
 def test_export_skyc_lists_five_drones(tmp_path: Path) -> None:
-    pytest.importorskip("showctl.formats.skyc")
     target = tmp_path / "intro.skyc"
     res = runner.invoke(app, ["compile", str(SHOWS_DIR / "intro_5.yaml"), "--export", "skyc", "--export-out", str(target)])
     assert res.exit_code == 0, res.output
@@ -81,10 +80,9 @@ def test_export_skyc_lists_five_drones(tmp_path: Path) -> None:
 
 
 def test_compile_real_skybrush_file_reports_velocity_jumps() -> None:
-    pytest.importorskip("showctl.formats.skyc")
-    real = Path("/work/shared/reference/formats/skybrush-test-show.skyc")
-    if not real.exists():
-        pytest.skip("reference file not available")
+    from tests.formats.conftest import SKYC_REFERENCE as real
+
+    assert real.exists(), f"reference file missing: {real}"
     res = runner.invoke(app, ["compile", str(real), "--json"])
     assert res.exit_code == 0, res.output
     data = json.loads(res.stdout)

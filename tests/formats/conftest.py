@@ -13,7 +13,10 @@ from showctl.platform import load_profile
 from showctl.stage import Geofence, Stage
 from showctl.trajectory import Trajectory, TrajectorySet
 
-REFERENCE = Path("/work/shared/reference/formats")
+# shared/ sits beside the checkout (CI lays a copy there); /work/shared on a developer machine
+REFERENCE = next((p for p in (Path(__file__).resolve().parents[3] / "shared" / "reference" / "formats",
+                              Path("/work/shared/reference/formats")) if p.exists()),
+                 Path(__file__).resolve().parents[3] / "shared" / "reference" / "formats")
 SKYC_REFERENCE = REFERENCE / "skybrush-test-show.skyc"
 CSV_REFERENCE = REFERENCE / "crazyswarm-figure8.csv"
 
