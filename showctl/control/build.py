@@ -171,7 +171,8 @@ def build_batch(
             if config.peer_model != "static" and shared.velocities_mps is not None:
                 b = rows.shared_velocity_bound(
                     b, normals, vel[i, :3], shared.velocities_mps[j],
-                    (inputs.t_s - shared.stamps_s[j]) <= config.localization_timeout_s, config.peer_model)
+                    (inputs.t_s - shared.stamps_s[j]) <= config.localization_timeout_s, config.peer_model,
+                    None if shared.intents_mps is None else shared.intents_mps[j])
         else:
             a, b = rows.safe_distance_position_rows(normals, dist, d_safe, config.dt_s)
 

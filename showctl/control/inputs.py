@@ -18,6 +18,7 @@ class SharedStates:
         positions_m: (M, 3) last shared positions.
         stamps_s: (M,) show time each position was measured.
         velocities_mps: (M, 3) shared velocities, or None (the paper's model does not use them).
+        intents_mps: (M, 3) the velocity each peer's controller commanded for its next step, or None.
         margin_m: (M,) extra distance to keep from each peer (for example a margin that grows
             with the age of a silent peer's last message), or None for none.
     """
@@ -27,6 +28,7 @@ class SharedStates:
     stamps_s: np.ndarray
     velocities_mps: np.ndarray | None = None
     margin_m: np.ndarray | None = None
+    intents_mps: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
@@ -45,6 +47,11 @@ class SharedStates:
             if vel.shape != (m, 3):
                 raise ShapeError(f"shared velocities must be ({m}, 3), got {vel.shape}")
             object.__setattr__(self, "velocities_mps", vel)
+        if self.intents_mps is not None:
+            it = np.asarray(self.intents_mps, dtype=float)
+            if it.shape != (m, 3):
+                raise ShapeError(f"shared intents must be ({m}, 3), got {it.shape}")
+            object.__setattr__(self, "intents_mps", it)
         if self.margin_m is not None:
             mar = np.asarray(self.margin_m, dtype=float)
             if mar.shape != (m,):

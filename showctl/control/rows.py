@@ -276,7 +276,7 @@ def closing_speed_bound(
 
 def shared_velocity_bound(
     b: np.ndarray, normals: np.ndarray, own_velocity_mps: np.ndarray, peer_velocity_mps: np.ndarray,
-    peer_fresh: np.ndarray, model: str,
+    peer_fresh: np.ndarray, model: str, peer_intent_mps: np.ndarray | None = None,
 ) -> np.ndarray:
     """Velocity-level rows (b = −v_next) with the peers' shared velocities (beyond the paper).
 
@@ -287,7 +287,11 @@ def shared_velocity_bound(
     * ``reciprocal``: −v·n̂ ≤ (c_i − c_j + v_next)/2, i.e. b' = −(c_i − c_j + v_next)/2 — if both
       drones do this, the relative closing speed meets v_next exactly (ORCA's half responsibility).
 
-    Rows whose peer is not fresh keep the static bound.
+    Rows whose peer is not fresh keep the static bound. With ``peer_intent_mps`` (the velocity the
+    peer's controller commanded for its next step) c_j is taken from the intent: drones that
+    accelerate together then see no closing speed although their estimates lag. (Taking the larger
+    of the two readings was measured too: it kept a line from tracking within 0.2 m at 2 m/s and
+    did not prevent the 100-drone swap's violations; docs/safety.md.)
 
     Args:
         b: (m,) static rows' right-hand sides (−v_next).
@@ -296,6 +300,8 @@ def shared_velocity_bound(
     """
     v_next = -b
     c_j = np.einsum("mj,mj->m", peer_velocity_mps, normals)
+    if peer_intent_mps is not None:
+        c_j = np.einsum("mj,mj->m", peer_intent_mps, normals)
     if model == "relative":
         out = -(v_next - c_j)
     elif model == "reciprocal":

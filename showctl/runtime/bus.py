@@ -59,18 +59,26 @@ class InProcessBus:
         self.n = n_drones
         self.positions_m = np.full((n_drones, 3), np.nan)
         self.velocities_mps = np.zeros((n_drones, 3))
+        self.intents_mps = np.zeros((n_drones, 3))
+        self.has_intent = np.zeros(n_drones, dtype=bool)
         self.stamps_s = np.full(n_drones, -np.inf)
         self.peer_max_speed_mps = peer_max_speed_mps
         self.silent_after_s = silent_after_s
         self.margin_cap_m = margin_cap_m
 
     def publish(self, mask: np.ndarray, positions_m: np.ndarray, velocities_mps: np.ndarray,
-                stamps_s: np.ndarray) -> None:
-        """Drones in ``mask`` (N,) share their rows (finite rows only)."""
+                stamps_s: np.ndarray, intents_mps: np.ndarray | None = None) -> None:
+        """Drones in ``mask`` (N,) share their rows (finite rows only): estimated position and
+        velocity, and optionally the velocity their controller commanded (intent)."""
         ok = mask & np.isfinite(positions_m).all(axis=1) & np.isfinite(stamps_s)
         self.positions_m[ok] = positions_m[ok]
         self.velocities_mps[ok] = np.where(np.isfinite(velocities_mps[ok]), velocities_mps[ok], 0.0)
         self.stamps_s[ok] = stamps_s[ok]
+        if intents_mps is not None:
+            good = ok & np.isfinite(intents_mps).all(axis=1)
+            self.intents_mps[good] = intents_mps[good]
+            self.has_intent[good] = True
+            self.has_intent[ok & ~good] = False
 
     def snapshot(self, t_s: float) -> SharedStates:
         """What a controller sees at ``t_s``: every drone that has shared, with its age margin."""
@@ -78,5 +86,6 @@ class InProcessBus:
         ids = np.flatnonzero(have)
         age = t_s - self.stamps_s[ids]
         margin = np.clip(self.peer_max_speed_mps * (age - self.silent_after_s), 0.0, self.margin_cap_m)
+        intents = np.where(self.has_intent[ids, None], self.intents_mps[ids], self.velocities_mps[ids])
         return SharedStates(ids, self.positions_m[ids], self.stamps_s[ids], self.velocities_mps[ids],
-                            margin if np.any(margin > 0) else None)
+                            margin if np.any(margin > 0) else None, intents)

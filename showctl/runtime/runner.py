@@ -60,8 +60,8 @@ class RunOptions:
     start_s: float = 0.0
     end_s: float | None = None
     share_intent: bool = True
-    """Share the velocity each controller commands for the next step (its intent) rather than its
-    lagging estimate: peers that accelerate together then see no closing speed (issue 9)."""
+    """Share, besides the estimated velocity, the velocity each controller commands for its next
+    step (its intent); the LP takes whichever closes faster (issue 9)."""
     predict_velocity: bool = True
     """Bring late velocity estimates to the tick by replaying the commands sent since (showctl's
     default; off = the paper's controller, which uses the estimate as it arrives)."""
@@ -78,6 +78,10 @@ class RunOptions:
     command instead of the LP's (fly)."""
     link_lost_after_s: float | None = None
     """A drone whose link has been down this long is marked LOST (None = never; fly sets it)."""
+    skip_late_ticks: bool = False
+    """Real time: a tick more than one period late skips ahead to the current period, so show
+    time stays with the wall clock (and the music, and the other agents); it still counts as a
+    deadline miss (fly sets it)."""
 
 
 @dataclass
@@ -282,6 +286,10 @@ class ShowRunner:
         while True:
             t = opts.start_s + k * opts.dt_s
             late = self.clock.wait_until(t)
+            if opts.skip_late_ticks and late > opts.dt_s:
+                skip = int(late // opts.dt_s)
+                k += skip
+                t = opts.start_s + k * opts.dt_s  # the vehicles kept their last command meanwhile
             self.fleet.advance_to(t)
             state = self.fleet.read_state(t)
             vel = state.velocity
@@ -339,8 +347,8 @@ class ShowRunner:
             command[autopilot & ~state.on_ground, 2] = -opts.handover_descent_mps
             self.fleet.send(t, command, control | autopilot)
             self._history.add(t, command, est[:, 3])
-            shared_v = np.where(control[:, None] & opts.share_intent, lp_v[:, :3], vel[:, :3])
-            self.bus.publish(control, est[:, :3], shared_v, state.pose_stamp_s)
+            intents = np.where(control[:, None], lp_v[:, :3], vel[:, :3]) if opts.share_intent else None
+            self.bus.publish(control, est[:, :3], vel[:, :3], state.pose_stamp_s, intents)
 
             # localization transitions
             lost_now = self._was_fresh & ~fresh & control
