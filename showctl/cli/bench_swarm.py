@@ -29,7 +29,8 @@ def bench_swarm(
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:
     """Closed loop of N drones (simulator at 400 Hz + one LP controller per drone at 40 Hz):
-    an antipodal swap on a circle large enough for N (timed mid-crossing) and a dense formation
+    an antipodal swap on a circle large enough for N (timed a quarter into the move, drones 2 m
+    apart at speed) and a dense formation
     translating together. Reports drone-steps per second (40,000 = 1000 drones in real time)."""
     from showctl.bench.swarm import run_scenario_bench, swap_for
     from showctl.scenarios.library import dense_formation
@@ -37,9 +38,11 @@ def bench_swarm(
     rows = []
     for size in n:
         sc = swap_for(size)
-        # start 6 s before the crowd reaches the centre (radius ≈ 12 m at 2 m/s)
-        meet = 1.0 + (float(sc.nominal_s.mean()) - 1.0) / 2
-        rows.append(run_scenario_bench(sc, seconds, faults=faults, start_s=max(0.0, meet - 6.0)))
+        # a quarter into the move: the circle has shrunk to 0.79 R (spacing ≈ 2 m, twice d_safe), the
+        # drones fly at ~2.6 m/s and their constraints are in play; later the nominal paths of a
+        # planar swap overlap (N drones cannot all pass the centre at once)
+        move = float(sc.nominal_s.mean()) - 1.0
+        rows.append(run_scenario_bench(sc, seconds, faults=faults, start_s=1.0 + 0.25 * move))
         rows.append(run_scenario_bench(dense_formation(size), seconds, faults=faults, start_s=2.0))
     if as_json:
         print(json.dumps({"rows": [r.as_dict() for r in rows]}, indent=2))
