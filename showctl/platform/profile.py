@@ -13,10 +13,10 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from showctl.errors import ConfigError
+from showctl.yamlfile import read_yaml_mapping
 
 Vec2 = tuple[float, float]
 Vec4 = tuple[float, float, float, float]
@@ -183,17 +183,12 @@ def load_profile(
     if key in PROFILES:
         return PROFILES[key].with_overrides(overrides)
     path = Path(key)
-    if not path.suffix in (".yaml", ".yml") or not path.exists():
+    if path.suffix not in (".yaml", ".yml") or not path.exists():
         raise ConfigError(
             f"unknown platform profile {key!r}",
             hint=f"use one of {', '.join(sorted(PROFILES))} or a path to a profile .yaml file",
         )
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"cannot read profile {path}: {exc}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"profile {path} must be a mapping of fields")
+    data = read_yaml_mapping(path, "platform profile")
     base = PROFILES.get(str(data.pop("base", "bebop2")))
     if base is None:
         raise ConfigError(f"profile {path}: unknown base", hint=f"one of {sorted(PROFILES)}")

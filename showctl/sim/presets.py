@@ -22,10 +22,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from showctl.errors import ConfigError
+from showctl.yamlfile import read_yaml_mapping
 from showctl.sim.faults import GustModel, RandomDropouts, ScheduledDropout, ScheduledGust, StopFault
 from showctl.sim.sensors import PoseSensor, VelocitySensor
 from showctl.sim.truth import ModelMismatch
@@ -193,12 +193,7 @@ def load_sensor_profile(
             f"unknown sensor/fault preset {key!r}",
             hint=f"use one of {', '.join(PRESETS)} or a path to a .yaml file with `base: <preset>`",
         )
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"cannot read sensor profile {path}: {exc}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"sensor profile {path} must be a mapping of fields")
+    data = read_yaml_mapping(path, "sensor profile")
     base_name = str(data.pop("base", "ideal"))
     base = PRESETS.get(base_name)
     if base is None:
