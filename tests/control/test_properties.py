@@ -102,3 +102,20 @@ def test_pruning_removes_far_peers():
     batch, _, _ = build_batch(inp, CONFIGS["velocity"])
     n_peer_rows = int((batch.soft_kind == 1).sum())
     assert n_peer_rows < 0.5 * 200 * 199
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(8, 16), spread=st.floats(0.3, 2.5),
+       max_rows=st.sampled_from([2, 4, 8]))
+def test_vertex_cutting_planes_match_highs_in_crowds(seed, n, spread, max_rows):
+    # crowded drones: many rows need slack; small max_rows forces the HiGHS fallback path too
+    from showctl.control.backends.vertex import VertexBackend
+
+    rng = np.random.default_rng(seed)
+    inp = batch_inputs(rng, n, spread_m=spread)
+    ref = _ctl("velocity", "highs").step(inp)
+    vert = LPController(CONFIGS["velocity"], VertexBackend(max_rows=max_rows)).step(inp)
+    assert np.all(vert.status == LPStatus.OPTIMAL)
+    np.testing.assert_allclose(vert.objective, ref.objective, atol=OBJ_TOL, rtol=1e-7)
+    for i in range(n):
+        assert vert.batch.problem(i).hard_violation(vert.velocity[i]) <= FEAS_TOL

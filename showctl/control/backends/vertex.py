@@ -12,8 +12,10 @@ box. The box is bounded, so an optimal basic solution exists: the minimum of f o
 vertices of the arrangement of those planes is the LP's optimum.
 
 Fast paths, also exact: when p itself is feasible and satisfies every soft row, v = p (objective 0).
-A drone with more soft rows than ``max_rows`` goes to the fallback backend (HiGHS) instead of
-enumerating C(9 + m, 3) triples.
+Cutting planes keep the enumeration small: each drone starts with the rows violated where v_pid
+enters the box and adds the rows its optimum violates, until none is (then the optimum of the
+working set is the optimum of the whole LP). A drone whose working set grows beyond ``max_rows``
+goes to the fallback backend (HiGHS) instead of enumerating C(9 + m, 3) triples.
 """
 
 from __future__ import annotations
@@ -95,8 +97,9 @@ class VertexBackend(Backend):
     name = "vertex"
     batched = True
 
-    def __init__(self, max_rows: int = 8, fallback: str = "highs") -> None:
+    def __init__(self, max_rows: int = 8, fallback: str = "highs", max_rounds: int = 6) -> None:
         self.max_rows = max_rows
+        self.max_rounds = max_rounds
         self._fallback_name = fallback
         self._fallback: Backend | None = None
 
@@ -141,27 +144,54 @@ class VertexBackend(Backend):
         easy = in_box & all_rows_ok
         v[easy, :3] = p[easy, :3]
         hard = np.flatnonzero(~easy)
-        big = hard[counts[hard] > self.max_rows]
-        small = hard[counts[hard] <= self.max_rows]
-        for m in np.unique(counts[small]):
-            grp = small[counts[small] == m]
-            rows = batch.soft_offsets[grp][:, None] + np.arange(m)[None, :]
-            vv, oo, kk = solve_group(
-                p[grp, :3], batch.box_rot[grp], batch.lo[grp, :3], batch.hi[grp, :3],
-                batch.soft_a[rows], batch.soft_b[rows], batch.omega,
-            )
-            v[grp, :3], obj[grp], ok[grp] = vv, oo, kk
-            for i in grp[~kk]:
-                status[i] = "no feasible vertex"
+        # Cutting planes, exact: solve with a working set of rows; if the optimum satisfies every
+        # other row, it is optimal for the whole LP (the other rows only add non-negative terms, and
+        # they are zero there). Start from the rows violated where v_pid enters the box.
+        bp_in = np.clip(bp, batch.lo[:, :3], batch.hi[:, :3])
+        v_ref = np.einsum("nkj,nk->nj", batch.box_rot, bp_in)
+        resid = np.einsum("rj,rj->r", batch.soft_a, v_ref[owner]) - batch.soft_b
+        work = resid < 0
+        todo = hard.copy()
+        big: list[int] = []
+        for _ in range(self.max_rounds):
+            if todo.size == 0:
+                break
+            wcount = np.bincount(owner[work], minlength=n)
+            over = todo[wcount[todo] > self.max_rows]
+            big.extend(over.tolist())
+            todo = todo[wcount[todo] <= self.max_rows]
+            for m in np.unique(wcount[todo]):
+                grp = todo[wcount[todo] == m]
+                if m == 0:
+                    rows_a = np.zeros((grp.size, 0, 3))
+                    rows_b = np.zeros((grp.size, 0))
+                else:
+                    sel = np.flatnonzero(work & np.isin(owner, grp))
+                    order = np.argsort(owner[sel], kind="stable")
+                    sel = sel[order]
+                    rows_a = batch.soft_a[sel].reshape(grp.size, m, 3)
+                    rows_b = batch.soft_b[sel].reshape(grp.size, m)
+                vv, _, kk = solve_group(
+                    p[grp, :3], batch.box_rot[grp], batch.lo[grp, :3], batch.hi[grp, :3], rows_a, rows_b, batch.omega,
+                )
+                v[grp, :3], ok[grp] = vv, kk
+                for i in grp[~kk]:
+                    status[i] = "no feasible vertex"
+            res_now = np.einsum("rj,rj->r", batch.soft_a, v[owner, :3]) - batch.soft_b
+            new_rows = (res_now < -1e-12) & ~work & np.isin(owner, todo)
+            work |= new_rows
+            todo = np.unique(owner[new_rows])
+        big.extend(todo.tolist())  # did not settle within the rounds: the general solver decides
         for i in big:
             sol = self._fb().solve(batch.problem(int(i)))
             ok[i] = sol.ok
             if sol.ok:
                 v[i] = sol.v
                 v[i, 3] = np.clip(p[i, 3], batch.lo[i, 3], batch.hi[i, 3])
-                obj[i] = batch.problem(int(i)).objective(v[i]) - yaw_cost[i]
             else:
                 status[i] = sol.status
+        slack = np.maximum(0.0, batch.soft_b - np.einsum("rj,rj->r", batch.soft_a, v[owner, :3]))
+        obj = np.abs(v[:, :3] - p[:, :3]).sum(axis=1) + batch.omega * np.bincount(owner, weights=slack, minlength=n)
         obj = obj + yaw_cost
         elapsed = time.perf_counter() - t0
         return BatchSolution(ok, v, obj, status, np.full(n, elapsed / max(n, 1)))
