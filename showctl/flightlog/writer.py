@@ -3,7 +3,7 @@
 Durability (Decision): the ``mcap`` Writer closes a chunk only when it is full, and a chunk that
 is not closed is lost when the process dies. :class:`FlightLogWriter` therefore closes the chunk
 and flushes the file (``Writer.flush``, which writes the chunk in progress) every
-``flush_interval_s`` of show time (0.5 s) and at least every ``flush_every_ticks`` ticks (so a
+``flush_interval_s`` of show time (0.25 s) and at least every ``flush_every_ticks`` ticks (so a
 paused show clock cannot hold data back), and sizes the chunk limit from the data rate so no
 chunk ever holds more than about a second. A SIGKILL then loses at most the unflushed
 half-second; the reader recovers the rest from a file without summary. ``fsync=True`` also asks
@@ -94,8 +94,8 @@ class FlightLogWriter:
         config: dict[str, Any],
         display_rate_hz: float = 10.0,
         *,
-        flush_interval_s: float = 0.5,
-        flush_every_ticks: int = 20,
+        flush_interval_s: float = 0.25,
+        flush_every_ticks: int = 10,
         float_dtype: str = "<f8",
         time_origin_s: float | None = None,
         fsync: bool = False,
@@ -164,7 +164,9 @@ class FlightLogWriter:
         })
         self._flush()
         self._error: BaseException | None = None
-        self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue()
+        # bounded (64 operations, about half a second of ticks at 40 Hz): a writer thread that falls
+        # behind blocks the producer rather than letting the crash-loss bound (1 s) slip
+        self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=64)
         self._thread: threading.Thread | None = None
         if background:
             self._thread = threading.Thread(target=self._run_background, name=f"flightlog:{self.path.name}",

@@ -348,7 +348,9 @@ class ShowRunner:
             self.fleet.send(t, command, control | autopilot)
             self._history.add(t, command, est[:, 3])
             intents = np.where(control[:, None], lp_v[:, :3], vel[:, :3]) if opts.share_intent else None
-            self.bus.publish(control, est[:, :3], vel[:, :3], state.pose_stamp_s, intents)
+            # every drone with a link shares, landed ones too: a silent landed drone would
+            # otherwise become an obstacle whose margin grows without end
+            self.bus.publish(np.asarray(state.link_ok, dtype=bool), est[:, :3], vel[:, :3], state.pose_stamp_s, intents)
 
             # localization transitions
             lost_now = self._was_fresh & ~fresh & control

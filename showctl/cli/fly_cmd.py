@@ -1,0 +1,338 @@
+"""``showctl fly`` and ``showctl agent``: perform a show (thin shells over runtime.fly / agent)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from showctl.cli import app, bench_app, fail
+from showctl.errors import ConfigError, FleetError, ShowctlError
+
+
+def parse_start_at(text: str | None, now_epoch_s: float) -> float | None:
+    """``HH:MM[:SS]`` local time today → seconds from now (ConfigError when past)."""
+    if text is None:
+        return None
+    try:
+        parts = [int(p) for p in text.split(":")]
+        if len(parts) == 2:
+            parts.append(0)
+        hh, mm, ss = parts
+        now = _dt.datetime.fromtimestamp(now_epoch_s)
+        at = now.replace(hour=hh, minute=mm, second=ss, microsecond=0)
+    except (ValueError, TypeError):
+        raise ConfigError(f"--start-at {text!r} is not HH:MM:SS", hint="for example --start-at 20:30:00") from None
+    delay = at.timestamp() - now_epoch_s
+    if delay < 0:
+        raise ConfigError(f"--start-at {text} is in the past", hint="give a time later today")
+    return delay
+
+
+def parse_key_script(text: str | None) -> list[tuple[float, str]]:
+    """``"2.0:h,4.5:r"`` → [(2.0, "h"), (4.5, "r")] (show time : keys)."""
+    out = []
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        t, _, keys = item.partition(":")
+        out.append((float(t), keys))
+    return out
+
+
+def _load_fleet(fleet_path: Path, clock):
+    try:
+        from showctl.fleet import mavlink
+    except ImportError as exc:
+        raise FleetError(f"the MAVLink fleet backend is not available ({exc})",
+                         hint="install pymavlink (pip install pymavlink), or fly virtual drones without --fleet") from None
+    fleet = mavlink.MavlinkFleet.from_file(fleet_path, clock=clock)
+    connect = getattr(fleet, "connect", None)
+    if callable(connect):
+        try:
+            connect()
+        except BaseException:
+            fleet.close()
+            raise
+    return fleet
+
+
+def _countdown(console: Console, clock, stop_flag: list[bool], quiet: bool) -> None:
+    """Announce T-n each second until show time 0 (the clock is already set)."""
+    last = None
+    while True:
+        left = -clock.now_s()
+        if left <= 0 or stop_flag[0]:
+            return
+        n = int(math.ceil(left / 1.0))
+        if n != last and not quiet:
+            console.print(f"T-{n} s", highlight=False)
+            last = n
+        clock.wait_until(min(0.0, -(n - 1)))
+
+
+@app.command()
+def fly(
+    show_path: Path = typer.Argument(..., metavar="SHOW", help="Show file: .yaml, compiled .showc or Skybrush .skyc."),
+    fleet_path: Path = typer.Option(None, "--fleet", help="FLEET.yaml of real (MAVLink) vehicles; default: virtual drones."),
+    faults: str = typer.Option("lab", "--faults", help="Virtual drones: sensor/fault preset (ideal, lab, paper, stage, harsh)."),
+    seed: int = typer.Option(0, "--seed", help="Virtual drones: seed of the simulation."),
+    start_at: str = typer.Option(None, "--start-at", help="Start show time 0 at this local wall-clock time, HH:MM:SS."),
+    force: bool = typer.Option(False, "--force", help="Skip the static clearance (validate)."),
+    countdown: float = typer.Option(3.0, "--countdown", help="Seconds of countdown before show time 0."),
+    log: Path = typer.Option(None, "--log", help="Flight log (default runs/<show>-fly-<time>.mcap)."),
+    distributed: bool = typer.Option(False, "--distributed", help="One agent process per drone over Zenoh, and a conductor."),
+    no_dashboard: bool = typer.Option(False, "--no-dashboard", help="Plain status lines instead of the live dashboard."),
+    speedup: float = typer.Option(1.0, "--speedup", help="Tests only: run the show clock X times faster than real time.", hidden=True),
+    keys: str = typer.Option(None, "--keys", help="Tests only: scripted keys 'T:KEYS,...' (show time : keys).", hidden=True),
+    settle_timeout: float = typer.Option(20.0, "--settle-timeout", help="Show seconds after the end before the rest are landed.", hidden=True),
+    kill_agent: str = typer.Option(None, "--kill-agent", help="Tests only: 'NAME@T' kills that agent at show time T.", hidden=True),
+    listen: str = typer.Option(None, "--listen", help="Distributed: the conductor's Zenoh endpoint (default tcp/127.0.0.1:<free>)."),
+    backend: str = typer.Option("vertex", "--backend", help="LP backend."),
+    rate: float = typer.Option(40.0, "--rate", help="Control rate, Hz."),
+) -> None:
+    """Fly SHOW: preflight, countdown, the show in real time at 40 Hz with a live dashboard, the log.
+
+    Keys: h hold · r resume · l land · 0-9 select a drone · ! emergency stop (confirm ! or y) ·
+    q or Ctrl-C land everyone, then exit (never with a drone in the air).
+    Exit code 0 when every drone landed and the hard limits held; 1 otherwise; 2 bad input or a
+    failed preflight.
+    """
+    from showctl.choreo import load_show
+    from showctl.control import ControllerConfig, LPController
+    from showctl.runtime.fly import FlyOptions, FlySession, OperatorAction, show_clock, virtual_fleet
+    from showctl.runtime.preflight import run_preflight
+    from showctl.ui.dashboard import Dashboard
+    from showctl.ui.keys import KeyInterpreter, ScriptedKeys, TerminalKeys
+    from showctl.ui.summary import summary_renderable
+
+    console = Console()
+    plain = no_dashboard or not console.is_terminal
+    try:
+        show = load_show(show_path)
+        if speedup != 1.0 and fleet_path is not None:
+            raise ConfigError("--speedup is for virtual drones only")
+        delay = parse_start_at(start_at, time.time())
+        start_in = countdown if delay is None else delay
+        log_path = log or Path("runs") / f"{show_path.stem}-fly-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        opts = FlyOptions(rate_hz=rate, settle_timeout_s=settle_timeout)
+        if distributed:
+            from showctl.runtime.conductor import ConductorConfig, run_conductor
+
+            if fleet_path is not None:
+                raise ConfigError("--distributed flies virtual drones (one per agent) in this version",
+                                  hint="run `showctl agent` on each ground station for real vehicles")
+            ccfg = ConductorConfig(show_path=show_path, faults=faults, seed=seed, start_in_s=start_in,
+                                   speedup=speedup, listen=listen, log_path=log_path, force=force,
+                                   settle_timeout_s=settle_timeout, key_script=parse_key_script(keys),
+                                   kill_agent=kill_agent, plain=plain, backend=backend)
+            code = run_conductor(show, ccfg, console)
+            raise typer.Exit(code)
+        cfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / rate)
+        controller = LPController(cfg, backend)
+        # a real fleet stamps with the show clock; before the show it reads a pre-show clock far
+        # before show time 0 (so nothing measured before the start looks fresh after it)
+        from showctl.runtime.clock import RealTimeClock
+
+        holder: list = [RealTimeClock(start_wall_s=time.monotonic() + 1e6)]
+        if fleet_path is None:
+            fleet = virtual_fleet(show, faults, seed)
+            kind = f"virtual drones (faults {faults}, seed {seed})"
+        else:
+            fleet = _load_fleet(fleet_path, lambda: holder[0].now_s())
+            kind = f"MAVLink fleet {fleet_path}"
+        try:
+            report = run_preflight(show, fleet, t_s=0.0 if fleet_path is None else holder[0].now_s(), force=force)
+        except BaseException:
+            fleet.close()
+            raise
+        console.print(f"[bold]showctl fly[/] {show.name}: {show.n_drones} drones, {show.duration_s:.1f} s, {kind}")
+        for f in report.findings:
+            style = "red" if f.severity == "error" else "yellow"
+            console.print(f"  [{style}]{f.severity}[/] {f.check}: {f.message}", highlight=False)
+        console.print(report.summary_line(), highlight=False)
+        if not report.ok:
+            fleet.close()
+            raise typer.Exit(2)
+        prepare = getattr(fleet, "prepare_show", None)  # a real fleet's hook: arm, set the mode
+        if callable(prepare):
+            try:
+                prepare()
+            except BaseException:
+                fleet.close()
+                raise
+    except ShowctlError as exc:
+        raise fail(exc) from None
+
+    clock = show_clock(start_in, speedup)
+    holder[0] = clock
+    aborted = [False]
+    from showctl.flightlog.writer import FlightLogWriter
+
+    writer = FlightLogWriter(log_path, show, {"kind": "fly", "faults": faults if fleet_path is None else None,
+                                             "seed": seed, "fleet": None if fleet_path is None else str(fleet_path),
+                                             "speedup": speedup, "controller": cfg.model_dump(mode="json")},
+                             background=True)
+    interp = KeyInterpreter(show.drone_names)
+    script = parse_key_script(keys)
+    term_keys = None
+    if script:
+        source = ScriptedKeys(script)
+    elif sys.stdin is not None and sys.stdin.isatty():
+        term_keys = TerminalKeys().start()
+        source = term_keys
+    else:
+        source = None
+    session = FlySession(show, fleet, controller, clock, opts, writer=writer, key_source=source, keys=interp)
+
+    def on_sigint(signum, frame):  # Ctrl-C: land everyone, exit only when all are down
+        aborted[0] = True
+        session.submit(OperatorAction("quit"))
+
+    old = signal.signal(signal.SIGINT, on_sigint) if _main_thread() else None
+    old_term = signal.signal(signal.SIGTERM, on_sigint) if _main_thread() else None
+    dash = Dashboard(session.telemetry, console=console, live=not plain)
+    try:
+        _countdown(console, clock, aborted, quiet=False)
+        if aborted[0] and clock.now_s() < 0:
+            writer.close()
+            console.print("aborted before the start: every drone is still on the ground")
+            raise typer.Exit(130)
+        console.print("[bold green]show clock running[/]  " + interp.prompt)
+        dash.start()
+        _quiet_gc()
+        try:
+            result = session.run()
+        finally:
+            dash.stop()
+    finally:
+        if term_keys is not None:
+            term_keys.stop()
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+            signal.signal(signal.SIGTERM, old_term)
+        fleet.close()
+    s = result.summary
+    console.print(summary_renderable(s, title=f"fly {show.name}"))
+    console.print(f"landed {len(result.landed)}/{show.n_drones}" + (f"; LOST (check them!): {', '.join(result.lost)}" if result.lost else ""),
+                  highlight=False)
+    console.print(f"control loop work per tick: p50 {result.tick_p50_ms:.2f} ms, p99 {result.tick_p99_ms:.2f} ms, "
+                  f"max {result.tick_max_ms:.2f} ms (period {1e3 / rate:.1f} ms)", highlight=False)
+    console.print(f"flight log: {result.log_path or log_path}", highlight=False)
+    raise typer.Exit(0 if result.ok else 1)
+
+
+def _quiet_gc() -> None:
+    """Move everything allocated so far out of the collector's sight (gc.freeze): the show's
+    long-lived objects are then never rescanned, which keeps collection pauses off the loop."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+@app.command()
+def agent(
+    show_path: Path = typer.Argument(..., metavar="SHOW", help="The show file (the same as the conductor's)."),
+    drone: str = typer.Option(..., "--drone", help="The drone this agent flies (its name in the show)."),
+    connect: list[str] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to, e.g. tcp/HOST:PORT."),
+    listen: list[str] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on."),
+    faults: str = typer.Option("lab", "--faults", help="Virtual drone: fault preset."),
+    seed: int = typer.Option(0, "--seed", help="Virtual drone: seed (the drone index is added)."),
+    speedup: float = typer.Option(1.0, "--speedup", hidden=True, help="Tests only: faster show clock."),
+    max_offset: float = typer.Option(0.05, "--max-clock-offset", help="Refuse to start beyond this clock offset to the conductor (s)."),
+    backend: str = typer.Option("vertex", "--backend", help="LP backend."),
+    settle_timeout: float = typer.Option(20.0, "--settle-timeout", hidden=True),
+    wait: float = typer.Option(30.0, "--wait", help="Seconds to wait for the conductor."),
+) -> None:
+    """Run one drone's controller in its own process, sharing its state over Zenoh.
+
+    Checks the show's hash and its clock offset against the conductor before the start and refuses
+    a mismatch (exit 2). Exits when its drone is down.
+    """
+    from showctl.choreo import load_show
+    from showctl.runtime.agent import AgentConfig, run_agent
+
+    try:
+        show = load_show(show_path)
+        cfg = AgentConfig(drone=drone, connect=list(connect or []), listen=list(listen or []), faults=faults,
+                          seed=seed, speedup=speedup, max_clock_offset_s=max_offset, backend=backend,
+                          settle_timeout_s=settle_timeout, wait_s=wait)
+        code = run_agent(show, cfg, log=lambda m: print(m, file=sys.stderr, flush=True))
+    except ShowctlError as exc:
+        raise fail(exc) from None
+    raise typer.Exit(code)
+
+
+@bench_app.command("fly")
+def bench_fly(
+    show_path: Path = typer.Argument(Path("shows/formations_50.yaml"), metavar="SHOW"),
+    duration: float = typer.Option(30.0, "--duration", help="Show seconds to fly (real time)."),
+    start: float = typer.Option(0.0, "--start", help="Show time to start at (drones start at their homes)."),
+    rate: float = typer.Option(40.0, "--rate"),
+    faults: str = typer.Option("lab", "--faults"),
+    log: Path = typer.Option(Path("runs/bench-fly.mcap"), "--log", help="Flight log (background writer), as in fly."),
+    backend: str = typer.Option("vertex", "--backend", help="LP backend (as fly)."),
+) -> None:
+    """The fly control loop in one process at RATE Hz in real time on virtual drones: tick work p99.
+
+    Everything ``fly`` does per tick runs (fleet, LPs, background log writer, telemetry hand-over);
+    the live dashboard renders plain status lines to /dev/null in its thread.
+    """
+    from showctl.choreo import load_show
+    from showctl.control import ControllerConfig, LPController
+    from showctl.flightlog.writer import FlightLogWriter
+    from showctl.runtime.fly import FlyOptions, FlySession, OperatorAction, show_clock, virtual_fleet
+    from showctl.ui.dashboard import Dashboard
+
+    show = load_show(show_path)
+    cfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / rate)
+    fleet = virtual_fleet(show, faults, 0)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    writer = FlightLogWriter(log, show, {"kind": "bench-fly"}, background=True)
+    session = FlySession(show, fleet, LPController(cfg, backend), show_clock(0.2), FlyOptions(rate_hz=rate), writer=writer)
+    stop_at = duration
+
+    times: list[float] = []
+
+    def on_tick(rec, s):
+        times.append(rec.t_s)
+        if rec.t_s >= stop_at and not s.quitting:
+            s.submit(OperatorAction("quit"))
+
+    session.on_tick = on_tick
+    with open(os.devnull, "w") as null:
+        dash = Dashboard(session.telemetry, console=Console(file=null), live=False).start()
+        _quiet_gc()
+        try:
+            res = session.run()
+        finally:
+            dash.stop()
+    fleet.close()
+    w = res.tick_p99_ms
+    typer.echo(f"{show.n_drones} drones at {rate:g} Hz, {res.summary.ticks} ticks: tick work p50 {res.tick_p50_ms:.2f} ms, "
+               f"p99 {w:.2f} ms, max {res.tick_max_ms:.2f} ms; deadline misses {res.summary.deadline_misses}; "
+               f"LP per drone p99 {res.summary.solve_p99_ms:.3f} ms; landed {len(res.landed)}/{show.n_drones}")
+    import numpy as np
+
+    work = np.asarray(session.clock.work_s) * 1e3
+    t = np.asarray(times[:work.size])
+    show_part, landing = work[t < stop_at], work[t >= stop_at]
+    if show_part.size and landing.size:
+        typer.echo(f"  during the show (t < {stop_at:g} s): p50 {np.percentile(show_part, 50):.2f} ms, p99 "
+                   f"{np.percentile(show_part, 99):.2f} ms; during the 50-drone landing in place: p50 "
+                   f"{np.percentile(landing, 50):.2f} ms, p99 {np.percentile(landing, 99):.2f} ms")

@@ -1,0 +1,300 @@
+"""The shared state message over Zenoh, between processes and machines (``showctl agent``).
+
+Key expressions (``<show>`` = the first 12 hex digits of ``CompiledShow.content_hash()``)::
+
+    showctl/<show>/drone/<name>/state       StateMessage, JSON, every tick (what peers avoid)
+    showctl/<show>/drone/<name>/telemetry   the drone's TickRecord row + link/battery/events (conductor)
+    showctl/<show>/conductor/control        start time, heartbeats and operator actions (conductor → agents)
+    showctl/sync                            queryable: the conductor's show hash and wall clock
+
+Every received state message is validated (:class:`StateValidator`): JSON with exactly the
+schema's fields, finite numbers, the drone's name equal to the one in the key and known to the
+show with the same index, and show time and sequence number strictly increasing per drone.
+Invalid messages are dropped and counted by reason.
+
+:class:`ZenohBus` is the runner's bus in an agent: it publishes its own drone's state and gives
+the controller the peers' last states, with a margin that grows with a silent peer's age
+(``peer_max_speed × (age − silent_after)``, capped) — a peer that stopped talking keeps its last
+position as an obstacle.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections import Counter
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from showctl.control.inputs import SharedStates
+from showctl.errors import ConfigError
+from showctl.runtime.bus import StateMessage
+
+SYNC_KEY = "showctl/sync"
+
+
+def show_prefix(content_hash: str) -> str:
+    """``showctl/<first 12 hex digits>``: the key space of one show."""
+    return f"showctl/{content_hash[:12]}"
+
+
+def state_key(prefix: str, name: str) -> str:
+    return f"{prefix}/drone/{name}/state"
+
+
+def telemetry_key(prefix: str, name: str) -> str:
+    return f"{prefix}/drone/{name}/telemetry"
+
+
+def control_key(prefix: str) -> str:
+    return f"{prefix}/conductor/control"
+
+
+def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), multicast: bool = False):
+    """A peer-mode Zenoh config; multicast scouting off unless asked (tests stay on loopback)."""
+    import zenoh
+
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "true" if multicast else "false")
+    if listen:
+        c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return c
+
+
+def open_session(listen: Sequence[str] = (), connect: Sequence[str] = ()):
+    """Open a Zenoh session (ConfigError with the endpoint on failure)."""
+    import zenoh
+
+    try:
+        return zenoh.open(zenoh_config(listen, connect))
+    except Exception as exc:  # zenoh raises its own ZError
+        raise ConfigError(f"cannot open a Zenoh session (listen {list(listen)}, connect {list(connect)}): {exc}",
+                          hint="endpoints look like tcp/127.0.0.1:7447") from None
+
+
+class _StateWire(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    drone: str
+    index: int
+    t_s: float
+    position_m: tuple[float, float, float]
+    velocity_mps: tuple[float, float, float]
+    status: str
+    seq: int
+    intent_mps: tuple[float, float, float] | None = None
+    """The velocity the drone's controller commanded for its next step (issue 9), optional."""
+
+
+def encode_state(msg: StateMessage, intent_mps=None) -> bytes:
+    """StateMessage (and optionally the controller's intent, (3,) m/s) → JSON bytes."""
+    d = {"drone": msg.drone, "index": msg.index, "t_s": msg.t_s, "position_m": list(msg.position_m),
+         "velocity_mps": list(msg.velocity_mps), "status": msg.status, "seq": msg.seq}
+    if intent_mps is not None:
+        d["intent_mps"] = [float(x) for x in intent_mps]
+    return json.dumps(d).encode()
+
+
+def name_from_key(key: str) -> str | None:
+    parts = str(key).split("/")
+    if len(parts) >= 5 and parts[-3] == "drone":
+        return parts[-2]
+    return None
+
+
+class StateValidator:
+    """Checks incoming state messages; keeps counts of what was accepted and rejected.
+
+    Args:
+        drone_names: the show's drones (index i ↔ name i).
+    """
+
+    def __init__(self, drone_names: Sequence[str]) -> None:
+        self.names = tuple(drone_names)
+        self._index = {n: i for i, n in enumerate(self.names)}
+        self.last_t_s = np.full(len(self.names), -np.inf)
+        self.last_seq = np.full(len(self.names), -1, dtype=np.int64)
+        self.accepted = 0
+        self.rejected: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    @property
+    def n_rejected(self) -> int:
+        return sum(self.rejected.values())
+
+    def check(self, key: str, payload: bytes) -> StateMessage | None:
+        """The message if valid (and then it becomes the drone's latest), else None (counted)."""
+        got = self.check_with_intent(key, payload)
+        return None if got is None else got[0]
+
+    def check_with_intent(self, key: str, payload: bytes) -> tuple[StateMessage, np.ndarray | None] | None:
+        """Like :meth:`check`, with the shared intent ((3,) m/s or None)."""
+        reason, msg, intent = self._check(key, payload)
+        with self._lock:
+            if reason:
+                self.rejected[reason] += 1
+                return None
+            assert msg is not None
+            i = msg.index
+            if not (msg.t_s > self.last_t_s[i] and msg.seq > self.last_seq[i]):
+                self.rejected["not increasing"] += 1
+                return None
+            self.last_t_s[i] = msg.t_s
+            self.last_seq[i] = msg.seq
+            self.accepted += 1
+        return msg, intent
+
+    def _check(self, key: str, payload: bytes) -> tuple[str, StateMessage | None, np.ndarray | None]:
+        try:
+            data = json.loads(payload)
+        except (ValueError, UnicodeDecodeError):
+            return "not JSON", None, None
+        if not isinstance(data, dict):
+            return "schema", None, None
+        try:
+            w = _StateWire.model_validate(_json_floats(data))
+        except ValidationError:
+            return "schema", None, None
+        msg = StateMessage(w.drone, w.index, w.t_s, w.position_m, w.velocity_mps, w.status, w.seq)
+        intent = None if w.intent_mps is None else np.array(w.intent_mps, dtype=float)
+        if not msg.is_valid() or (intent is not None and not np.isfinite(intent).all()):
+            return "non-finite", None, None
+        if name_from_key(key) != msg.drone:
+            return "name does not match key", None, None
+        if self._index.get(msg.drone) != msg.index:
+            return "unknown drone or index", None, None
+        return "", msg, intent
+
+
+def _json_floats(d: dict[str, Any]) -> dict[str, Any]:
+    """JSON has one number type: let integers stand for floats where floats are expected (strict
+    mode would refuse ``1`` for a float), and turn the non-standard NaN/Infinity into floats."""
+    out = dict(d)
+    for k in ("t_s",):
+        if isinstance(out.get(k), int) and not isinstance(out.get(k), bool):
+            out[k] = float(out[k])
+    for k in ("position_m", "velocity_mps", "intent_mps"):
+        v = out.get(k)
+        if isinstance(v, list):
+            out[k] = tuple(float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v)
+    return out
+
+
+class PeerTable:
+    """The latest valid state of every drone, by show index (thread-safe)."""
+
+    def __init__(self, n_drones: int) -> None:
+        self.positions_m = np.full((n_drones, 3), np.nan)
+        self.velocities_mps = np.zeros((n_drones, 3))
+        self.stamps_s = np.full(n_drones, -np.inf)
+        self.status = ["" for _ in range(n_drones)]
+        self.intents_mps = np.zeros((n_drones, 3))
+        self.has_intent = np.zeros(n_drones, dtype=bool)
+        self.lock = threading.Lock()
+
+    def update(self, msg: StateMessage, intent_mps: np.ndarray | None = None) -> None:
+        with self.lock:
+            i = msg.index
+            self.has_intent[i] = intent_mps is not None
+            if intent_mps is not None:
+                self.intents_mps[i] = intent_mps
+            self.positions_m[i] = msg.position_m
+            self.velocities_mps[i] = msg.velocity_mps
+            self.stamps_s[i] = msg.t_s
+            self.status[i] = msg.status
+
+
+class ZenohBus:
+    """The runner's bus for one agent: own state out, the peers' states in.
+
+    Args:
+        session: an open Zenoh session.
+        prefix: the show's key prefix (:func:`show_prefix`).
+        drone_names: all the show's drones.
+        own: this agent's drone index in the show.
+        peer_max_speed_mps / silent_after_s / margin_cap_m: the silent-peer margin
+            ``clip(peer_max_speed × (age − silent_after), 0, cap)``.
+        status: returns this drone's status text (DroneMode name) at publish time.
+    """
+
+    def __init__(self, session, prefix: str, drone_names: Sequence[str], own: int, peer_max_speed_mps: float = 3.5,
+                 silent_after_s: float = 0.2, margin_cap_m: float = 3.0,
+                 status: Callable[[], str] | None = None) -> None:
+        self.session = session
+        self.prefix = prefix
+        self.names = tuple(drone_names)
+        self.own = int(own)
+        self.peer_max_speed_mps = peer_max_speed_mps
+        self.silent_after_s = silent_after_s
+        self.margin_cap_m = margin_cap_m
+        self.status = status or (lambda: "SHOW")
+        self.validator = StateValidator(self.names)
+        self.peers = PeerTable(len(self.names))
+        self._seq = 0
+        self._last_t = -math.inf
+        self._pub = session.declare_publisher(state_key(prefix, self.names[self.own]))
+        self._sub = session.declare_subscriber(f"{prefix}/drone/*/state", self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        got = self.validator.check_with_intent(str(sample.key_expr), sample.payload.to_bytes())
+        if got is not None and got[0].index != self.own and got[0].status != "READY":
+            self.peers.update(*got)  # READY (before the start) is for the conductor only
+
+    def put(self, t_s: float, position_m, velocity_mps, status: str | None = None, intent_mps=None) -> None:
+        """Publish this drone's state (skipped when not finite or not newer than the last)."""
+        pos = tuple(float(x) for x in position_m)
+        vel = tuple(float(x) if math.isfinite(x) else 0.0 for x in velocity_mps)
+        if not (math.isfinite(t_s) and all(math.isfinite(x) for x in pos)) or t_s <= self._last_t:
+            return
+        self._seq += 1
+        self._last_t = t_s
+        msg = StateMessage(self.names[self.own], self.own, float(t_s), pos, vel, status or self.status(), self._seq)  # type: ignore[arg-type]
+        if intent_mps is not None and not np.isfinite(np.asarray(intent_mps, float)).all():
+            intent_mps = None
+        self._pub.put(encode_state(msg, intent_mps))
+
+    # --- the runner's bus interface ------------------------------------------------------------
+    def publish(self, mask: np.ndarray, positions_m: np.ndarray, velocities_mps: np.ndarray, stamps_s: np.ndarray,
+                intents_mps: np.ndarray | None = None) -> None:
+        """Row 0 is this drone (the agent's one-drone show); ``intents_mps`` (1, 3) optional."""
+        if bool(np.asarray(mask)[0]):
+            self.put(float(stamps_s[0]), positions_m[0], velocities_mps[0],
+                     intent_mps=None if intents_mps is None else intents_mps[0])
+
+    def snapshot(self, t_s: float) -> SharedStates:
+        """The peers (ids = show index + 1, so they never clash with the agent's own id 0)."""
+        with self.peers.lock:
+            have = np.isfinite(self.peers.positions_m).all(axis=1)
+            have[self.own] = False
+            ids = np.flatnonzero(have)
+            pos = self.peers.positions_m[ids].copy()
+            vel = self.peers.velocities_mps[ids].copy()
+            stamps = self.peers.stamps_s[ids].copy()
+            intents = np.where(self.peers.has_intent[ids, None], self.peers.intents_mps[ids], vel)
+        age = t_s - stamps
+        margin = np.clip(self.peer_max_speed_mps * (age - self.silent_after_s), 0.0, self.margin_cap_m)
+        return SharedStates(ids + 1, pos, stamps, vel, margin if np.any(margin > 0) else None, intents)
+
+    def nearest_m(self, position_m: np.ndarray) -> float:
+        """Distance from ``position_m`` to the nearest peer's last position (inf when none)."""
+        with self.peers.lock:
+            p = self.peers.positions_m.copy()
+        p[self.own] = np.nan
+        ok = np.isfinite(p).all(axis=1)
+        if not ok.any() or not np.isfinite(position_m).all():
+            return math.inf
+        return float(np.min(np.linalg.norm(p[ok] - np.asarray(position_m)[:3], axis=1)))
+
+    def close(self) -> None:
+        for h in (self._sub, self._pub):
+            try:
+                h.undeclare()
+            except Exception:
+                pass

@@ -1,0 +1,62 @@
+"""`showctl fly --distributed`: five agent processes over Zenoh on loopback (multicast scouting off,
+the conductor listening on a free loopback port, the agents connected to it), in real time."""
+
+import subprocess
+import sys
+
+import numpy as np
+
+from showctl.flightlog import read_log
+from showctl.records import DroneMode
+from tests.fly.conftest import HOP
+
+SHOWCTL = [sys.executable, "-c", "from showctl.cli import main; main()"]
+NAMES = ["ana", "ben", "cleo", "dan", "eva"]
+
+
+def fly(tmp_path, *extra):
+    log = tmp_path / "dist.mcap"
+    p = subprocess.run([*SHOWCTL, "fly", str(HOP), "--distributed", "--countdown", "0.5", "--log", str(log),
+                        "--settle-timeout", "2", *extra], capture_output=True, text=True, timeout=80,
+                       stdin=subprocess.DEVNULL)
+    agents = {n: (tmp_path / "dist-agents" / f"{n}.log").read_text() for n in NAMES}
+    return p, log, agents
+
+
+def test_five_agents_fly_the_show_over_zenoh(tmp_path):
+    p, log, agents = fly(tmp_path)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out + "\n".join(agents.values())
+    assert "5 agents ready" in out and "landed 5/5" in out
+    assert "rejected 0" in out
+    for name, text in agents.items():
+        assert "matches, clock offset" in text and "done, landed" in text, (name, text)
+    flown = read_log(log)
+    assert flown.n_drones == 5 and flown.t_s[-1] >= 10.5
+    assert np.all(flown.mode[-1] == int(DroneMode.LANDED))
+    z = flown.est_pose[:, :, 2]
+    assert np.nanmax(z) > 1.0  # they did fly
+    assert np.nanmin(flown.nearest_m) > 0.8
+
+
+def test_killing_one_agent_is_reported_and_the_others_keep_flying(tmp_path):
+    # cleo's agent is killed at 4 s; the conductor declares it lost and holds the show; at 7 s the
+    # operator lands everyone (the key goes to the agents over Zenoh)
+    p, log, agents = fly(tmp_path, "--kill-agent", "cleo@4.0", "--keys", "7.0:l")
+    out = p.stdout + p.stderr
+    assert p.returncode == 1, out  # one drone lost: not a clean show
+    assert "agent cleo killed" in out
+    assert "cleo: LOST" in out and "agent process exited" in out and "holding the show" in out
+    assert "LOST (check them!): cleo" in out
+    for name in ("ana", "ben", "dan", "eva"):
+        assert "done, landed" in agents[name], (name, agents[name])
+    assert "done" not in agents["cleo"]
+    flown = read_log(log)
+    others = [0, 1, 3, 4]
+    assert np.all(flown.mode[-1, others] == int(DroneMode.LANDED))
+    assert np.any(flown.mode[:, others] == int(DroneMode.HOLD))  # the conductor held the show
+    assert flown.mode[-1, 2] == int(DroneMode.LOST)
+    t_land = flown.t_s[np.argmax(np.any(flown.mode[:, others] == int(DroneMode.LANDING), axis=1))]
+    assert 7.0 <= t_land < 7.5  # the operator's land reached the agents
+    after = flown.t_s > 4.0
+    assert np.nanmax(flown.est_pose[after][:, others, 2]) > 1.0  # still flying after the kill

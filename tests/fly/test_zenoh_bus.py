@@ -1,0 +1,125 @@
+"""State messages over Zenoh on loopback: validation (invalid and spoofed messages), the bus, the
+agent's refusal of a wrong show or a wrong clock. Peer mode, multicast scouting off, one peer
+listening on a free loopback port, the others connected to it."""
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from showctl.runtime.bus import StateMessage
+from showctl.runtime.conductor import free_port
+from showctl.runtime.zenoh_bus import SYNC_KEY, StateValidator, ZenohBus, encode_state, open_session, show_prefix, state_key
+
+NAMES = ("ana", "ben", "cleo")
+P = "showctl/abcdef123456"
+
+
+def good(name="ben", index=1, t=1.0, seq=1, **over):
+    d = {"drone": name, "index": index, "t_s": t, "position_m": [1.0, 2.0, 1.5], "velocity_mps": [0.0, 0.1, 0.0],
+         "status": "SHOW", "seq": seq}
+    d.update(over)
+    return json.dumps(d).encode()
+
+
+def test_valid_message_accepted_then_timestamps_must_increase():
+    v = StateValidator(NAMES)
+    assert v.check(state_key(P, "ben"), good()) is not None
+    assert v.check(state_key(P, "ben"), good(t=1.0, seq=2)) is None  # same time
+    assert v.check(state_key(P, "ben"), good(t=0.5, seq=3)) is None  # older
+    assert v.check(state_key(P, "ben"), good(t=2.0, seq=1)) is None  # replayed sequence number
+    assert v.check(state_key(P, "ben"), good(t=2.0, seq=4)) is not None
+    assert v.accepted == 2 and v.rejected["not increasing"] == 3
+
+
+@pytest.mark.parametrize("payload, reason", [
+    (b"{not json", "not JSON"),
+    (b"[1, 2]", "schema"),
+    (json.dumps({"drone": "ben", "index": 1}).encode(), "schema"),
+    (good(extra=1), "schema"),
+    (good(position_m=[1.0, 2.0]), "schema"),
+    (good(index="1"), "schema"),
+    (good(t="soon"), "schema"),
+    (b'{"drone": "ben", "index": 1, "t_s": NaN, "position_m": [1, 2, 3], "velocity_mps": [0, 0, 0], '
+     b'"status": "SHOW", "seq": 1}', "non-finite"),
+    (good(position_m=[1.0, float("inf"), 1.0]), "non-finite"),
+])
+def test_invalid_messages_are_dropped_and_counted(payload, reason):
+    v = StateValidator(NAMES)
+    assert v.check(state_key(P, "ben"), payload) is None
+    assert v.rejected[reason] == 1 and v.accepted == 0
+
+
+def test_spoofed_messages_are_dropped():
+    v = StateValidator(NAMES)
+    assert v.check(state_key(P, "ben"), good(name="cleo", index=2)) is None  # cleo's state on ben's key
+    assert v.check(state_key(P, "ben"), good(index=2)) is None  # ben with cleo's index
+    assert v.check(state_key(P, "mallory"), good(name="mallory", index=1)) is None  # not in the show
+    assert v.rejected["name does not match key"] == 1 and v.rejected["unknown drone or index"] == 2
+
+
+def _wait(cond, timeout_s=5.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_bus_over_zenoh_shares_states_and_rejects_bad_ones():
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    a = open_session([ep], [])
+    b = open_session([], [ep])
+    try:
+        bus_a = ZenohBus(a, P, NAMES, 0, peer_max_speed_mps=2.0, silent_after_s=0.2)
+        bus_b = ZenohBus(b, P, NAMES, 1)
+        raw = b.declare_publisher(state_key(P, "ben"))
+        assert _wait(lambda: (bus_b.put(time.monotonic(), [1.0, 2.0, 1.5], [0, 0, 0]) or True)
+                     and np.isfinite(bus_a.peers.positions_m[1]).all())
+        time.sleep(0.2)  # let the messages in flight arrive: ben is silent from here on
+        s0 = float(bus_a.peers.stamps_s[1])
+        snap = bus_a.snapshot(s0)
+        assert list(snap.ids) == [2]  # ben = index 1 → id 2 (the agent itself is id 0)
+        assert np.allclose(snap.positions_m[0], [1.0, 2.0, 1.5])
+        # a silent peer keeps its last position with a margin growing with its age, capped
+        later = bus_a.snapshot(s0 + 1.2)
+        assert later.margin_m[0] == pytest.approx(2.0 * (1.2 - 0.2))
+        assert bus_a.snapshot(s0 + 100).margin_m[0] == pytest.approx(3.0)
+        before = bus_a.validator.n_rejected
+        raw.put(good(name="cleo", index=2, t=1e9, seq=10**6))  # spoofed: cleo on ben's key
+        raw.put(b'{"drone": "ben"')  # invalid
+        raw.put(good(t=1e9, seq=10**6, position_m=[float("nan"), 0.0, 0.0]))
+        assert _wait(lambda: bus_a.validator.n_rejected >= before + 3)
+        assert np.allclose(bus_a.peers.positions_m[1], [1.0, 2.0, 1.5])
+        assert not np.isfinite(bus_a.peers.positions_m[2]).any()
+    finally:
+        b.close()
+        a.close()
+
+
+def _fake_conductor(session, hash_, offset_s=0.0):
+    def on_query(q):
+        q.reply(SYNC_KEY, json.dumps({"hash": hash_, "wall_s": time.time() + offset_s}).encode())
+
+    return session.declare_queryable(SYNC_KEY, on_query)
+
+
+@pytest.mark.parametrize("case", ["hash", "clock"])
+def test_agent_refuses_another_show_or_a_clock_too_far_off(hop_show, case):
+    from showctl.runtime.agent import AgentConfig, run_agent
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    cond = open_session([ep], [])
+    try:
+        h = hop_show.content_hash()
+        q = _fake_conductor(cond, "0" * 64 if case == "hash" else h, offset_s=0.0 if case == "hash" else 1.0)
+        said = []
+        code = run_agent(hop_show, AgentConfig(drone="ben", connect=[ep], wait_s=5.0), log=said.append)
+        assert code == 2
+        assert ("hash mismatch" if case == "hash" else "clock offset") in " ".join(said)
+        q.undeclare()
+    finally:
+        cond.close()
