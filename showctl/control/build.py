@@ -19,20 +19,6 @@ DENSE_PAIR_LIMIT = 40_000
 """Up to this many (drone, peer) pairs, candidates are found densely; above it with a k-d tree."""
 
 
-def min_over_box(a: np.ndarray, box_rot: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """min over the hard box of a · v_trans, per row.
-
-    With w = B v (B orthonormal), a·v = (B a)·w, minimized per coordinate at lo or hi.
-
-    Args:
-        a: (R, 3) rows; box_rot: (R, 3, 3); lo, hi: (R, 3).
-    Returns:
-        (R,)
-    """
-    ba = np.einsum("rij,rj->ri", box_rot, a)
-    return np.minimum(ba * lo, ba * hi).sum(axis=1)
-
-
 def _hard_box(inputs: ControlInputs, config: ControllerConfig, pose, vel):
     """Hard bounds (N, 4) in box coordinates, the box rotations (N, 3, 3) and kinds (N, 4)."""
     p = config.profile
@@ -130,11 +116,7 @@ def build_batch(
         v_pid = v_pid + acc * lead
     box_rot, lo, hi, kind = _hard_box(inputs, config, pose, vel)
 
-    gate = np.asarray(p.gate_bound_M, dtype=float)
-    lo_f, hi_f = np.maximum(lo, -gate), np.minimum(hi, gate)
-    pin = np.clip(0.0, lo, hi)
-    lo = np.where(fresh[:, None], lo_f, pin)
-    hi = np.where(fresh[:, None], hi_f, pin)
+    lo, hi = rows.localization_gate(fresh, np.asarray(p.gate_bound_M, dtype=float), lo, hi)
 
     a_max = np.asarray(config.a_max_mps2, dtype=float)
     own_pos = pose[:, :3]
@@ -160,11 +142,7 @@ def build_batch(
     i, j = _candidate_pairs(own_pos, inputs.ids, shared, radius)
     n_candidates = np.bincount(i, minlength=n)
     if i.size:
-        diff = own_pos[i] - shared.positions_m[j]
-        dist = np.linalg.norm(diff, axis=1)
-        coincident = dist < 1e-9
-        normals = diff / np.where(coincident, 1.0, dist)[:, None]
-        normals[coincident] = (0.0, 0.0, 1.0)
+        normals, dist = rows.peer_geometry(own_pos[i], shared.positions_m[j])
         d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
         if config.safety_model == "velocity":
             a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s)
@@ -211,9 +189,7 @@ def build_batch(
         sref = np.concatenate(parts_ref)
         if config.prune_redundant and owner.size:
             # Exact: a row that every v in the hard box satisfies can never bind or need slack.
-            c, sn = box_rot[owner, 0, 0], box_rot[owner, 0, 1]
-            ba = np.column_stack([c * a[:, 0] + sn * a[:, 1], -sn * a[:, 0] + c * a[:, 1], a[:, 2]])
-            keep = np.minimum(ba * lo[owner, :3], ba * hi[owner, :3]).sum(axis=1) < b
+            keep = rows.min_over_box(a, box_rot[owner, 0, 0], box_rot[owner, 0, 1], lo[owner, :3], hi[owner, :3]) < b
             owner, a, b, skind, sref = owner[keep], a[keep], b[keep], skind[keep], sref[keep]
         order = np.argsort(owner, kind="stable")
         owner, a, b, skind, sref = owner[order], a[order], b[order], skind[order], sref[order]

@@ -96,12 +96,12 @@ def peer_geometry(
     than NaN.
 
     Args:
-        own_position_m: (3,).
+        own_position_m: (3,), or (m, 3) one own position per row.
         peer_positions_m: (m, 3).
     Returns:
         normals (m, 3), distances (m,).
     """
-    n = np.asarray(own_position_m, float)[None, :] - np.asarray(peer_positions_m, float)
+    n = np.asarray(own_position_m, float) - np.asarray(peer_positions_m, float)
     d = np.linalg.norm(n, axis=1)
     coincident = d < 1e-9
     safe_d = np.where(coincident, 1.0, d)
@@ -237,7 +237,7 @@ def velocity_command_box(
 
 
 def localization_gate(
-    fresh: bool, gate_bound: np.ndarray, hard_lo: np.ndarray, hard_hi: np.ndarray
+    fresh: bool | np.ndarray, gate_bound: np.ndarray, hard_lo: np.ndarray, hard_hi: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (14), −cM ≤ v ≤ cM, made always feasible (lp-controller.md Decision).
 
@@ -247,31 +247,46 @@ def localization_gate(
     hold". The box is expressed in the coordinates of ``hard_lo``/``hard_hi`` (for attitude
     platforms the horizontal axes are body axes; v = 0 is the same point in either frame).
 
+    Args:
+        fresh: c = 1, a bool or (N,) per drone; gate_bound: (4,) M; hard_lo, hard_hi: (4,) or (N, 4).
     Returns:
         the gated lo, hi (same shape as hard_lo).
     """
-    if fresh:
-        return np.maximum(hard_lo, -gate_bound), np.minimum(hard_hi, gate_bound)
+    c = np.asarray(fresh, dtype=bool)[..., None]
     pin = np.clip(0.0, hard_lo, hard_hi)
-    return pin.copy(), pin.copy()
+    lo = np.where(c, np.maximum(hard_lo, -gate_bound), pin)
+    hi = np.where(c, np.minimum(hard_hi, gate_bound), pin)
+    return lo, hi
 
 
-def closing_speed_bound(
-    normals: np.ndarray, box_rows: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray
-) -> np.ndarray:
-    """The largest −n̂·v_trans any v in the hard box can reach, per normal (for exact pruning).
+def min_over_box(a: np.ndarray, yaw_cos: np.ndarray, yaw_sin: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """min of a·v_trans over the hard box ``lo ≤ B v ≤ hi``, B the yaw rotation R(ψ)ᵀ on x, y.
 
-    The hard box is ``box_lo ≤ box_rows @ v ≤ box_hi`` with box_rows an orthonormal map of the
-    horizontal axes (rotation) and the identity on z; so −n̂·v = −(Bn̂)·(Bv) and its maximum over
-    the box is Σ_k max(−(Bn̂)_k lo_k, −(Bn̂)_k hi_k).
+    With w = B v, a·v = (B a)·w, minimized per coordinate at lo or hi. A row with
+    ``min_over_box(a) ≥ b`` holds for every feasible v: it can never bind (exact pruning).
 
     Args:
-        normals: (m, 3); box_rows: (3, 3) orthonormal; box_lo, box_hi: (3,).
+        a: (R, 3); yaw_cos, yaw_sin: (R,) of each row's drone (1, 0 for velocity platforms);
+        lo, hi: (R, 3).
+    Returns:
+        (R,)
+    """
+    ba = np.column_stack([yaw_cos * a[:, 0] + yaw_sin * a[:, 1], -yaw_sin * a[:, 0] + yaw_cos * a[:, 1], a[:, 2]])
+    return np.minimum(ba * lo, ba * hi).sum(axis=1)
+
+
+def closing_speed_bound(normals: np.ndarray, yaw_rad: float, box_lo: np.ndarray, box_hi: np.ndarray) -> np.ndarray:
+    """The largest −n̂·v_trans any v in the hard box can reach, per normal: −min_over_box(n̂).
+
+    Args:
+        normals: (m, 3); yaw_rad: the drone's yaw (the box's rotation); box_lo, box_hi: (3,).
     Returns:
         (m,) m/s.
     """
-    bn = normals @ box_rows.T  # components of n̂ in the box's coordinates
-    return np.maximum(-bn * box_lo, -bn * box_hi).sum(axis=1)
+    m = normals.shape[0]
+    c = np.full(m, np.cos(yaw_rad))
+    s = np.full(m, np.sin(yaw_rad))
+    return -min_over_box(normals, c, s, np.broadcast_to(box_lo, (m, 3)), np.broadcast_to(box_hi, (m, 3)))
 
 
 def shared_velocity_bound(

@@ -135,7 +135,7 @@ def test_closing_speed_bound_matches_brute_force():
     psi = 0.7
     b = np.array([[math.cos(psi), math.sin(psi), 0], [-math.sin(psi), math.cos(psi), 0], [0, 0, 1]])
     lo, hi = np.array([-1.0, -0.5, -0.8]), np.array([2.0, 0.7, 1.0])
-    bound = rows.closing_speed_bound(normals, b, lo, hi)
+    bound = rows.closing_speed_bound(normals, psi, lo, hi)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     v = corners @ b  # box coordinates back to world: v = Bᵀ w
     brute = (-(normals @ v.T)).max(axis=1)
