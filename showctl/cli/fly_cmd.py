@@ -138,19 +138,14 @@ def fly(
             raise typer.Exit(code)
         cfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / rate)
         controller = LPController(cfg, backend)
-        # a real fleet stamps with the show clock; before the show it reads a pre-show clock far
-        # before show time 0 (so nothing measured before the start looks fresh after it)
-        from showctl.runtime.clock import RealTimeClock
-
-        holder: list = [RealTimeClock(start_wall_s=time.monotonic() + 1e6)]
         if fleet_path is None:
             fleet = virtual_fleet(show, faults, seed)
             kind = f"virtual drones (faults {faults}, seed {seed})"
         else:
-            fleet = _load_fleet(fleet_path, lambda: holder[0].now_s())
+            fleet = _load_fleet(fleet_path, None)  # its own clock; readings come in the caller's time
             kind = f"MAVLink fleet {fleet_path}"
         try:
-            report = run_preflight(show, fleet, t_s=0.0 if fleet_path is None else holder[0].now_s(), force=force)
+            report = run_preflight(show, fleet, t_s=0.0, force=force)
         except BaseException:
             fleet.close()
             raise
@@ -173,7 +168,6 @@ def fly(
         raise fail(exc) from None
 
     clock = show_clock(start_in, speedup)
-    holder[0] = clock
     aborted = [False]
     from showctl.flightlog.writer import FlightLogWriter
 

@@ -132,6 +132,7 @@ class MavlinkFleet(Fleet):
             t0 = time.monotonic()
             clock = lambda: time.monotonic() - t0  # noqa: E731
         self.clock = clock
+        self._caller_offset_s = 0.0  # a caller on the fleet's own clock gets its stamps unchanged
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.gcs_heartbeat_period_s = float(gcs_heartbeat_period_s)
         self.connect_timeout_s = float(connect_timeout_s)
@@ -309,10 +310,26 @@ class MavlinkFleet(Fleet):
 
     # --- Fleet interface ---------------------------------------------------------------------
     def read_one(self, t_s: float, drone: int) -> DroneReading:
-        """What has arrived from ``drone`` by now; stamps are clipped to ``t_s`` (never future)."""
+        """What has arrived from ``drone`` by now, with stamps in the caller's time ``t_s``.
+
+        The fleet keeps every arrival and stamp in its own clock; a reading is taken at the
+        fleet's now and its stamps are moved by (t_s − now), so ages are right whatever clock the
+        caller runs (the show clock starts only after connect and preflight). Stamps are clipped
+        to ``t_s`` (never future)."""
         link = self._links[drone]
+        now = self.clock()
         with link.cond:
-            r = link.tracker.reading(t_s)
+            r = link.tracker.reading(now)
+        # the caller's clock minus the fleet's, held while it stays within 5 ms so that a frozen
+        # stamp stays frozen (both clocks are monotonic and run at the same rate)
+        offset = t_s - now
+        if abs(offset - self._caller_offset_s) > 0.005:
+            self._caller_offset_s = offset
+        shift = self._caller_offset_s
+        if shift != 0.0:
+            r = DroneReading(pose=r.pose, pose_stamp_s=r.pose_stamp_s + shift, velocity=r.velocity,
+                             velocity_stamp_s=r.velocity_stamp_s + shift, link_ok=r.link_ok,
+                             battery_frac=r.battery_frac, on_ground=r.on_ground)
         if r.pose_stamp_s > t_s or r.velocity_stamp_s > t_s:
             r = DroneReading(pose=r.pose, pose_stamp_s=min(r.pose_stamp_s, t_s), velocity=r.velocity,
                              velocity_stamp_s=min(r.velocity_stamp_s, t_s), link_ok=r.link_ok,
@@ -559,6 +576,20 @@ class MavlinkFleet(Fleet):
     def tracker(self, drone: int) -> VehicleTracker:
         """The drone's tracker (read it under no assumptions; it is updated by a thread)."""
         return self._links[drone].tracker
+
+    def preflight_checks(self) -> list[Any]:
+        """Fleet checks for `fly`'s preflight: every vehicle's link-loss failsafe must hover or land
+        in place (never return-to-launch through the swarm). Unsafe vehicles are reported as
+        errors (``PreflightFinding``); safe vehicles add nothing."""
+        from showctl.runtime.preflight import PreflightFinding
+
+        return [PreflightFinding("fleet", "error", f"{rep.drone}: link-loss failsafe {rep.action}: {rep.detail}", rep.drone)
+                for rep in self.read_failsafe() if not rep.ok]
+
+    def prepare_show(self) -> None:
+        """Arm every vehicle before the show clock starts (the controllers fly the take-off).
+        Raises FleetError naming the vehicles that refused."""
+        self.arm()
 
     def armed(self, drone: int) -> bool:
         with self._links[drone].cond:

@@ -38,6 +38,8 @@ from showctl.runtime.summary import RunSummary, SummaryAccumulator
 
 
 _FALLBACKS = np.array([int(s) for s in LPStatus if s.is_fallback])
+GROUND_TOLERANCE_M = 0.05
+"""Below ground + this, the outer fence floor is not judged (poses are noisy, the ground is solid)."""
 
 
 @dataclass
@@ -363,7 +365,10 @@ class ShowRunner:
             # judge on truth where the backend has it
             judge = np.where(np.isfinite(state.true_pose), state.true_pose, est)
             nearest, pair = self._safety(t, judge[:, :3])
-            fence_out = np.maximum(0.0, -outer.signed_distance(judge[:, :3]))
+            # the floor of the outer fence is not judged within 5 cm of the ground: a drone cannot
+            # be below the ground, a pose a centimetre under it is localization noise
+            near_ground = judge[:, 2] - stage.ground_z_m < GROUND_TOLERANCE_M
+            fence_out = _outside_box(judge[:, :3], outer.min_m, outer.max_m, skip_floor=near_ground)
             airborne = ~state.on_ground
             fence_out[~airborne] = 0.0
             # the inner floor is released in the take-off/landing band, so it is not judged there
