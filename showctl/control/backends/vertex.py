@@ -38,6 +38,15 @@ def _triples(n_planes: int) -> np.ndarray:
     return _TRIPLES[n_planes]
 
 
+def _cross(u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """u × w over the last axis (np.cross without its axis bookkeeping, which dominates here)."""
+    out = np.empty_like(u)
+    out[..., 0] = u[..., 1] * w[..., 2] - u[..., 2] * w[..., 1]
+    out[..., 1] = u[..., 2] * w[..., 0] - u[..., 0] * w[..., 2]
+    out[..., 2] = u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
+    return out
+
+
 def _objective(v, p, a, b, omega):
     """f at candidates. v: (G, C, 3); p: (G, 3); a: (G, m, 3); b: (G, m). Returns (G, C)."""
     f = np.abs(v - p[:, None, :]).sum(axis=2)
@@ -63,9 +72,9 @@ def solve_group(p, rot, lo, hi, a, b, omega):
     tri = _triples(normals.shape[1])
     n1, n2, n3 = normals[:, tri[:, 0]], normals[:, tri[:, 1]], normals[:, tri[:, 2]]  # (G, C, 3)
     c1, c2, c3 = consts[:, tri[:, 0]], consts[:, tri[:, 1]], consts[:, tri[:, 2]]
-    x23 = np.cross(n2, n3)
-    x31 = np.cross(n3, n1)
-    x12 = np.cross(n1, n2)
+    x23 = _cross(n2, n3)
+    x31 = _cross(n3, n1)
+    x12 = _cross(n1, n2)
     det = np.einsum("gcj,gcj->gc", n1, x23)
     good = np.abs(det) > 1e-12
     safe = np.where(good, det, 1.0)
