@@ -151,14 +151,13 @@ class LPController:
         t1 = time.perf_counter()
         ok_all = np.zeros(n, dtype=bool)
         v_all = np.full((n, 4), np.nan)
-        st_all: list[str] = [""] * n
+        st_all = np.full(n, "", dtype=object)
         if todo.size:
             sub = batch if todo.size == n else batch.subset(todo)
             try:
                 sol = self.backend.solve_batch(sub)
                 ok_all[todo], v_all[todo], times = sol.ok, sol.v, sol.solve_time_s
-                for k, i in enumerate(todo):
-                    st_all[i] = sol.status[k]
+                st_all[todo] = np.asarray(sol.status, dtype=object)
             except Exception as exc:  # never let a solver failure take the fleet down
                 times = np.zeros(todo.size)
                 for i in todo:
@@ -175,8 +174,7 @@ class LPController:
                 redo = np.flatnonzero(fast)
                 sol = self.backend.solve_batch(batch.subset(redo))
                 ok_all[redo], v_all[redo] = sol.ok, sol.v
-                for k, i in enumerate(redo):
-                    st_all[i] = sol.status[k]
+                st_all[redo] = np.asarray(sol.status, dtype=object)
                 solve_times[redo] += sol.solve_time_s
                 self.redo_count += int(redo.size)
         solve_total = time.perf_counter() - t1

@@ -173,9 +173,9 @@ class ShowRunner:
         pair = (float(nearest[i_min]), min(i_min, int(j[i_min, 1])), max(i_min, int(j[i_min, 1])))
         close = tree.query_pairs(stage.d_safe_m, output_type="ndarray")
         now_dsafe, now_viol = set(), set()
-        for a, b in close:
-            dist = float(np.linalg.norm(pos[a] - pos[b]))
-            key = (int(a), int(b))
+        dists = np.linalg.norm(pos[close[:, 0]] - pos[close[:, 1]], axis=1) if len(close) else np.zeros(0)
+        for (a, b), dist in zip(close.tolist(), dists.tolist()):
+            key = (a, b)
             if dist < stage.d_safe_m:
                 now_dsafe.add(key)
                 if key not in self._in_dsafe:

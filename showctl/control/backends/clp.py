@@ -36,6 +36,13 @@ class ClpBackend(Backend):
         s.logLevel = 0
         status = s.dual()
         if status != "optimal":
+            # CLP's dual simplex sometimes declares a feasible LP infeasible when the hard box is
+            # pinned to a point (stale pose); the primal simplex from scratch settles it
+            s2 = CyClpSimplex(model)
+            s2.logLevel = 0
+            status = s2.primal()
+            s = s2
+        if status != "optimal":
             return LPSolution(False, np.full(4, np.nan), np.nan, str(status))
         xv = np.asarray(s.primalVariableSolution["x"], float)
         return LPSolution(True, xv[:4], float(s.objectiveValue), "optimal")
