@@ -15,7 +15,14 @@ Fast paths, also exact: when p itself is feasible and satisfies every soft row, 
 Cutting planes keep the enumeration small: each drone starts with the rows violated where v_pid
 enters the box and adds the rows its optimum violates, until none is (then the optimum of the
 working set is the optimum of the whole LP). A drone whose working set grows beyond ``max_rows``
-goes to the fallback backend (HiGHS) instead of enumerating C(9 + m, 3) triples.
+goes to the fallback backend (HiGHS) instead of enumerating its triples.
+
+Speed: every cutting-plane round is one flat pass over the candidate vertices of all its drones
+(ragged: drone g contributes the triples of its own 9 + m_g planes), so the number of numpy calls
+per round does not grow with the number of drones or of distinct working-set sizes (only the
+objective's soft term is evaluated per size). Triples that are parallel by construction (the lo and
+hi faces of one box axis; with the yaw-only rotation of build.py also two vertical normals or three
+horizontal ones) are never enumerated: their determinant is zero for every input.
 """
 
 from __future__ import annotations
@@ -29,88 +36,203 @@ from showctl.control.backends.base import Backend
 from showctl.control.problem import BatchSolution, LPBatch, LPProblem, LPSolution
 
 FEAS_TOL = 1e-9
-_TRIPLES: dict[int, np.ndarray] = {}
+DET_TOL = 1e-12
+FIXED = 9
+"""Planes every drone has, local indices 0–8: v_k = p_k (k = 0, 1, 2), B_k·v = lo_k, B_k·v = hi_k."""
+_HORIZONTAL = (0, 1, 3, 4, 6, 7)
+"""Fixed planes with horizontal normals when B is a yaw rotation (e_x, e_y, B_0, B_1 twice)."""
+_VERTICAL = (2, 5, 8)
+"""Fixed planes with normal e_z when B is a yaw rotation (v_z = p_z and the z faces)."""
+_TABLES: dict[tuple[int, bool], np.ndarray] = {}
+_AR9 = np.arange(FIXED)
+_EYE = np.eye(3)
 
 
-def _triples(n_planes: int) -> np.ndarray:
-    if n_planes not in _TRIPLES:
-        _TRIPLES[n_planes] = np.array(list(combinations(range(n_planes), 3)), dtype=np.int64)
-    return _TRIPLES[n_planes]
+def triple_table(m: int, yaw_only: bool) -> np.ndarray:
+    """(3, T) local plane indices of the candidate triples of a drone with m soft rows.
+
+    Leaves out the triples whose normals are dependent for every input: the lo and hi faces of one
+    axis together, and with ``yaw_only`` (B = yaw rotation: rows 0, 1 horizontal, row 2 = e_z) any
+    two of the vertical planes or three horizontal fixed planes.
+    """
+    key = (m, yaw_only)
+    tab = _TABLES.get(key)
+    if tab is None:
+        tri = np.array(list(combinations(range(FIXED + m), 3)), dtype=np.int64).reshape(-1, 3)
+        keep = np.ones(tri.shape[0], dtype=bool)
+        for k in range(3):
+            keep &= ~((tri == 3 + k).any(axis=1) & (tri == 6 + k).any(axis=1))
+        if yaw_only:
+            n_vert = np.isin(tri, _VERTICAL).sum(axis=1)
+            n_hor = np.isin(tri, _HORIZONTAL).sum(axis=1)
+            keep &= (n_vert <= 1) & (n_hor <= 2)
+        tab = np.ascontiguousarray(tri[keep].T)
+        _TABLES[key] = tab
+    return tab
 
 
-def _cross(u: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """u × w over the last axis (np.cross without its axis bookkeeping, which dominates here)."""
-    out = np.empty_like(u)
-    out[..., 0] = u[..., 1] * w[..., 2] - u[..., 2] * w[..., 1]
-    out[..., 1] = u[..., 2] * w[..., 0] - u[..., 0] * w[..., 2]
-    out[..., 2] = u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
-    return out
+def _is_yaw_only(rot: np.ndarray) -> bool:
+    """B's third row is e_z and its first two rows are horizontal (build.py's boxes)."""
+    return bool(np.all(rot[:, 2, 2] == 1.0) and not np.any(rot[:, 2, :2]) and not np.any(rot[:, :2, 2]))
 
 
-def _objective(v, p, a, b, omega):
-    """f at candidates. v: (G, C, 3); p: (G, 3); a: (G, m, 3); b: (G, m). Returns (G, C)."""
-    f = np.abs(v - p[:, None, :]).sum(axis=2)
-    if a.shape[1]:
-        viol = b[:, None, :] - np.einsum("gcj,gmj->gcm", v, a)
-        f = f + omega * np.maximum(viol, 0.0).sum(axis=2)
-    return f
+def solve_ragged(p, rot, lo, hi, a_rows, b_rows, counts, omega):
+    """Best feasible vertex for G drones, drone g with its own ``counts[g]`` soft rows.
+
+    Args:
+        p: (G, 3) translational v_pid; rot: (G, 3, 3) B; lo, hi: (G, 3) box.
+        a_rows: (R, 3), b_rows: (R,): the soft rows, drone by drone (drone 0's first), R = Σ counts.
+        counts: (G,) int.
+    Returns:
+        v (G, 3) pulled exactly into the box, ok (G,) (False only if no feasible vertex was found).
+    """
+    g = p.shape[0]
+    counts = np.asarray(counts, dtype=np.int64)
+    yaw_only = _is_yaw_only(rot)
+    n_rows = int(counts.sum())
+    rstart = np.zeros(g, dtype=np.int64)
+    np.cumsum(counts[:-1], out=rstart[1:])
+    # Drones sorted by working-set size: every size's candidates are one dense (G_m, T_m) block.
+    order = np.argsort(counts, kind="stable")
+    cnt = counts[order]
+    p_s, rot_s = p[order], rot[order]
+    # In u = v − p coordinates the tracking term is Σ|u_k| and its planes are u_k = 0.
+    bp = np.einsum("gkj,gj->gk", rot_s, p_s)
+    scale = FEAS_TOL * (1.0 + np.abs(lo[order]) + np.abs(hi[order]))
+    lo_u = lo[order] - bp
+    hi_u = hi[order] - bp
+    rs = np.zeros(g, dtype=np.int64)
+    np.cumsum(cnt[:-1], out=rs[1:])
+    if n_rows:
+        ridx = np.repeat(rstart[order] - rs, cnt) + np.arange(n_rows)
+        a_s = np.take(a_rows, ridx, axis=0)
+        row_owner = np.repeat(np.arange(g), cnt)
+        b_s = np.take(b_rows, ridx) - (a_s * np.take(p_s, row_owner, axis=0)).sum(axis=1)
+    # --- the planes n·u = c of every drone, drone after drone: 9 fixed, then its soft rows
+    off = np.zeros(g + 1, dtype=np.int64)
+    np.cumsum(cnt + FIXED, out=off[1:])
+    normals = np.empty((off[-1], 3))
+    consts = np.empty(off[-1])
+    fixed = (off[:-1, None] + _AR9).reshape(-1)
+    normals[fixed] = np.concatenate([np.broadcast_to(_EYE, (g, 3, 3)), rot_s, rot_s], axis=1).reshape(-1, 3)
+    consts[fixed] = np.concatenate([np.zeros((g, 3)), lo_u, hi_u], axis=1).reshape(-1)
+    if n_rows:
+        sidx = np.repeat(off[:-1] + FIXED - rs, cnt) + np.arange(n_rows)
+        normals[sidx] = a_s
+        consts[sidx] = b_s
+
+    # --- candidate triples, size by size (drone g's candidates are contiguous, drones in order)
+    present = np.flatnonzero(np.bincount(cnt))
+    blocks, groups, seg_len = [], [], []
+    c0 = 0
+    d0 = 0
+    for m in present.tolist():
+        gm = int(np.count_nonzero(cnt == m))
+        tab = triple_table(m, yaw_only)
+        t = tab.shape[1]
+        blocks.append((tab[:, None, :] + off[d0:d0 + gm][None, :, None]).reshape(3, -1))
+        groups.append((m, d0, gm, c0, t))
+        seg_len.append(np.full(gm, t))
+        c0 += t * gm
+        d0 += gm
+    idx = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=1)
+    seg_len = np.concatenate(seg_len)
+    seg_start = np.zeros(g, dtype=np.int64)
+    np.cumsum(seg_len[:-1], out=seg_start[1:])
+
+    # --- the vertices (Cramer's rule on components; np.take, which is much faster than fancy indexing)
+    nx, ny, nz = normals[:, 0].copy(), normals[:, 1].copy(), normals[:, 2].copy()
+    i1, i2, i3 = idx
+    x1, y1, z1 = nx.take(i1), ny.take(i1), nz.take(i1)
+    x2, y2, z2 = nx.take(i2), ny.take(i2), nz.take(i2)
+    x3, y3, z3 = nx.take(i3), ny.take(i3), nz.take(i3)
+    a23 = y2 * z3 - z2 * y3
+    b23 = z2 * x3 - x2 * z3
+    c23 = x2 * y3 - y2 * x3
+    det = x1 * a23 + y1 * b23 + z1 * c23
+    good = np.abs(det) > DET_TOL
+    inv = 1.0 / np.where(good, det, 1.0)
+    k1, k2, k3 = consts.take(i1) * inv, consts.take(i2) * inv, consts.take(i3) * inv
+    ux = k1 * a23 + k2 * (y3 * z1 - z3 * y1) + k3 * (y1 * z2 - z1 * y2)
+    uy = k1 * b23 + k2 * (z3 * x1 - x3 * z1) + k3 * (z1 * x2 - x1 * z2)
+    uz = k1 * c23 + k2 * (x3 * y1 - y3 * x1) + k3 * (x1 * y2 - y1 * x2)
+
+    # --- feasibility in the box (per-drone data broadcast with np.repeat), and the objective
+    lo_c = np.repeat((lo_u - scale).T, seg_len, axis=1)
+    hi_c = np.repeat((hi_u + scale).T, seg_len, axis=1)
+    if yaw_only:
+        cs = np.repeat(rot_s[:, 0, :2].T, seg_len, axis=1)
+        w0 = cs[0] * ux + cs[1] * uy
+        w1 = cs[0] * uy - cs[1] * ux
+        w2 = uz
+    else:
+        r = np.repeat(rot_s.reshape(g, 9).T, seg_len, axis=1)
+        w0 = r[0] * ux + r[1] * uy + r[2] * uz
+        w1 = r[3] * ux + r[4] * uy + r[5] * uz
+        w2 = r[6] * ux + r[7] * uy + r[8] * uz
+    feasible = (good & (w0 >= lo_c[0]) & (w0 <= hi_c[0]) & (w1 >= lo_c[1]) & (w1 <= hi_c[1])
+                & (w2 >= lo_c[2]) & (w2 <= hi_c[2]))
+    f = np.abs(ux) + np.abs(uy) + np.abs(uz)
+    if n_rows:
+        u = np.stack([ux, uy, uz])
+        for m, d0, gm, s, t in groups:
+            if m == 0:
+                continue
+            e = s + t * gm
+            ub = u[:, s:e].reshape(3, gm, t).transpose(1, 0, 2)  # (G_m, 3, T)
+            r0 = rs[d0]
+            am = a_s[r0:r0 + gm * m].reshape(gm, m, 3)
+            viol = b_s[r0:r0 + gm * m].reshape(gm, m, 1) - np.matmul(am, ub)  # (G_m, m, T)
+            np.maximum(viol, 0.0, out=viol)
+            f[s:e] += omega * viol.sum(axis=1).reshape(-1)
+    f[~feasible] = np.inf
+    fmin = np.minimum.reduceat(f, seg_start)
+    pos = np.arange(f.size)
+    first = np.minimum.reduceat(np.where(f <= np.repeat(fmin, seg_len), pos, f.size), seg_start)
+    ok_s = np.isfinite(fmin)
+    first = np.where(ok_s, first, seg_start)
+    u_best = np.stack([ux.take(first), uy.take(first), uz.take(first)], axis=1)
+    # back to v, pulled exactly into the box (the vertex may sit FEAS_TOL outside after rounding)
+    bvb = np.clip(np.einsum("gkj,gj->gk", rot_s, u_best) + bp, lo[order], hi[order])
+    v_s = np.einsum("gkj,gk->gj", rot_s, bvb)
+    v_out = np.empty((g, 3))
+    ok = np.empty(g, dtype=bool)
+    v_out[order] = v_s
+    ok[order] = ok_s
+    return v_out, ok
 
 
 def solve_group(p, rot, lo, hi, a, b, omega):
-    """Enumerate the vertices for G drones that all have m soft rows.
-
-    Args:
-        p: (G, 3) translational v_pid; rot: (G, 3, 3) B; lo, hi: (G, 3) box; a: (G, m, 3); b: (G, m).
-    Returns:
-        v (G, 3), objective (G,), ok (G,) (False only if no feasible vertex was found).
-    """
+    """G drones that all have m soft rows (a: (G, m, 3), b: (G, m)): v (G, 3), objective (G,), ok (G,)."""
     g, m = a.shape[0], a.shape[1]
-    eye = np.broadcast_to(np.eye(3), (g, 3, 3))
-    # planes n·v = c: tracking breakpoints, soft rows, box faces (B_k·v = lo_k / hi_k)
-    normals = np.concatenate([eye, a, rot, rot], axis=1)  # (G, P, 3)
-    consts = np.concatenate([p, b, lo, hi], axis=1)  # (G, P)
-    tri = _triples(normals.shape[1])
-    n1, n2, n3 = normals[:, tri[:, 0]], normals[:, tri[:, 1]], normals[:, tri[:, 2]]  # (G, C, 3)
-    c1, c2, c3 = consts[:, tri[:, 0]], consts[:, tri[:, 1]], consts[:, tri[:, 2]]
-    x23 = _cross(n2, n3)
-    x31 = _cross(n3, n1)
-    x12 = _cross(n1, n2)
-    det = np.einsum("gcj,gcj->gc", n1, x23)
-    good = np.abs(det) > 1e-12
-    safe = np.where(good, det, 1.0)
-    v = (c1[..., None] * x23 + c2[..., None] * x31 + c3[..., None] * x12) / safe[..., None]
-    bv = np.einsum("gkj,gcj->gck", rot, v)
-    scale = 1.0 + np.abs(lo)[:, None, :] + np.abs(hi)[:, None, :]
-    inside = np.all((bv >= lo[:, None, :] - FEAS_TOL * scale) & (bv <= hi[:, None, :] + FEAS_TOL * scale), axis=2)
-    feasible = good & inside
-    f = _objective(v, p, a, b, omega)
-    f = np.where(feasible, f, np.inf)
-    best = np.argmin(f, axis=1)
-    idx = np.arange(g)
-    v_best = v[idx, best]
-    # pull the vertex exactly into the box (it may sit FEAS_TOL outside after rounding)
-    bvb = np.clip(np.einsum("gkj,gj->gk", rot, v_best), lo, hi)
-    v_best = np.einsum("gkj,gk->gj", rot, bvb)
-    obj = _objective(v_best[:, None, :], p, a, b, omega)[:, 0]
-    return v_best, obj, np.isfinite(f[idx, best])
+    v, ok = solve_ragged(p, rot, lo, hi, a.reshape(-1, 3), b.reshape(-1), np.full(g, m), omega)
+    f = np.abs(v - p).sum(axis=1)
+    if m:
+        f = f + omega * np.maximum(b - np.einsum("gmj,gj->gm", a, v), 0.0).sum(axis=1)
+    return v, f, ok
 
 
 class VertexBackend(Backend):
     """Exact batched solver (see module docstring).
 
     Args:
-        max_rows: drones with more soft rows than this are solved by ``fallback``.
+        max_rows: drones whose working set has more soft rows than this are solved by ``fallback``
+            (enumeration grows as m³/6; at 32 rows one drone's round is still faster than a HiGHS
+            solve, measured with ``showctl bench lp``).
         fallback: name of the backend for those drones.
+        max_rounds: cutting-plane rounds before a drone goes to the fallback.
     """
 
     name = "vertex"
     batched = True
 
-    def __init__(self, max_rows: int = 8, fallback: str = "highs", max_rounds: int = 6) -> None:
+    def __init__(self, max_rows: int = 32, fallback: str = "highs", max_rounds: int = 8) -> None:
         self.max_rows = max_rows
         self.max_rounds = max_rounds
         self._fallback_name = fallback
         self._fallback: Backend | None = None
+        self.fallback_count = 0
+        """LPs handed to the fallback backend so far."""
 
     def _fb(self) -> Backend:
         if self._fallback is None:
@@ -120,87 +242,91 @@ class VertexBackend(Backend):
         return self._fallback
 
     def solve(self, problem: LPProblem) -> LPSolution:
-        m = problem.n_soft
-        if m > self.max_rows:
-            return self._fb().solve(problem)
-        v, obj, ok = solve_group(
-            problem.v_pid[None, :3], problem.box_rot[None], problem.lo[None, :3], problem.hi[None, :3],
-            problem.soft_a[None], problem.soft_b[None], problem.omega,
+        batch = LPBatch(
+            v_pid=problem.v_pid[None], omega=problem.omega, box_rot=problem.box_rot[None],
+            lo=problem.lo[None], hi=problem.hi[None], box_kind=problem.box_kind[None],
+            gated=np.array([problem.gated]), soft_a=problem.soft_a, soft_b=problem.soft_b,
+            soft_kind=problem.soft_kind, soft_ref=problem.soft_ref,
+            soft_offsets=np.array([0, problem.n_soft], dtype=np.int64),
         )
-        yaw = np.clip(problem.v_pid[3], problem.lo[3], problem.hi[3])
-        full = np.concatenate([v[0], [yaw]])
-        return LPSolution(bool(ok[0]), full, float(obj[0] + abs(yaw - problem.v_pid[3])), "optimal" if ok[0] else "no vertex")
+        sol = self.solve_batch(batch)
+        return LPSolution(bool(sol.ok[0]), sol.v[0], float(sol.objective[0]), sol.status[0])
 
     def solve_batch(self, batch: LPBatch) -> BatchSolution:
         t0 = time.perf_counter()
         n = batch.n
         p = batch.v_pid
+        p3 = p[:, :3]
+        rot = batch.box_rot
+        lo3, hi3 = batch.lo[:, :3], batch.hi[:, :3]
+        soft_a, soft_b = batch.soft_a, batch.soft_b
         counts = np.diff(batch.soft_offsets)
         owner = np.repeat(np.arange(n), counts)
         v = np.zeros((n, 4))
-        obj = np.zeros(n)
         ok = np.ones(n, dtype=bool)
         status = ["optimal"] * n
         v[:, 3] = np.clip(p[:, 3], batch.lo[:, 3], batch.hi[:, 3])
         yaw_cost = np.abs(v[:, 3] - p[:, 3])
 
         # Fast path: v_pid inside the box and satisfying every soft row is optimal (f = 0 there).
-        bp = np.einsum("nkj,nj->nk", batch.box_rot, p[:, :3])
-        in_box = np.all((bp >= batch.lo[:, :3] - FEAS_TOL) & (bp <= batch.hi[:, :3] + FEAS_TOL), axis=1)
-        row_ok = np.einsum("rj,rj->r", batch.soft_a, p[owner, :3]) >= batch.soft_b
-        all_rows_ok = np.ones(n, dtype=bool)
-        np.logical_and.at(all_rows_ok, owner, row_ok)
-        easy = in_box & all_rows_ok
-        v[easy, :3] = p[easy, :3]
-        hard = np.flatnonzero(~easy)
+        bp = np.einsum("nkj,nj->nk", rot, p3)
+        in_box = ((bp >= lo3 - FEAS_TOL) & (bp <= hi3 + FEAS_TOL)).all(axis=1)
+        row_bad = np.einsum("rj,rj->r", soft_a, p3[owner]) < soft_b
+        easy = in_box & (np.bincount(owner[row_bad], minlength=n) == 0)
+        v[easy, :3] = p3[easy]
+        todo = np.flatnonzero(~easy)
         # Cutting planes, exact: solve with a working set of rows; if the optimum satisfies every
         # other row, it is optimal for the whole LP (the other rows only add non-negative terms, and
         # they are zero there). Start from the rows violated where v_pid enters the box.
-        bp_in = np.clip(bp, batch.lo[:, :3], batch.hi[:, :3])
-        v_ref = np.einsum("nkj,nk->nj", batch.box_rot, bp_in)
-        resid = np.einsum("rj,rj->r", batch.soft_a, v_ref[owner]) - batch.soft_b
-        work = resid < 0
-        todo = hard.copy()
+        work = np.zeros(owner.size, dtype=bool)
+        if todo.size and owner.size:
+            v_ref = np.einsum("nkj,nk->nj", rot, np.clip(bp, lo3, hi3))
+            work = np.einsum("rj,rj->r", soft_a, v_ref[owner]) < soft_b
+        wcount = np.bincount(owner[work], minlength=n)
         big: list[int] = []
         for _ in range(self.max_rounds):
             if todo.size == 0:
                 break
-            wcount = np.bincount(owner[work], minlength=n)
-            over = todo[wcount[todo] > self.max_rows]
-            big.extend(over.tolist())
-            todo = todo[wcount[todo] <= self.max_rows]
-            for m in np.unique(wcount[todo]):
-                grp = todo[wcount[todo] == m]
-                if m == 0:
-                    rows_a = np.zeros((grp.size, 0, 3))
-                    rows_b = np.zeros((grp.size, 0))
-                else:
-                    sel = np.flatnonzero(work & np.isin(owner, grp))
-                    order = np.argsort(owner[sel], kind="stable")
-                    sel = sel[order]
-                    rows_a = batch.soft_a[sel].reshape(grp.size, m, 3)
-                    rows_b = batch.soft_b[sel].reshape(grp.size, m)
-                vv, _, kk = solve_group(
-                    p[grp, :3], batch.box_rot[grp], batch.lo[grp, :3], batch.hi[grp, :3], rows_a, rows_b, batch.omega,
-                )
-                v[grp, :3], ok[grp] = vv, kk
-                for i in grp[~kk]:
-                    status[i] = "no feasible vertex"
-            res_now = np.einsum("rj,rj->r", batch.soft_a, v[owner, :3]) - batch.soft_b
-            new_rows = (res_now < -1e-12) & ~work & np.isin(owner, todo)
-            work |= new_rows
-            todo = np.unique(owner[new_rows])
+            over = wcount[todo] > self.max_rows
+            if over.any():
+                big.extend(todo[over].tolist())
+                todo = todo[~over]
+                if todo.size == 0:
+                    break
+            in_todo = np.zeros(n, dtype=bool)
+            in_todo[todo] = True
+            sel = np.flatnonzero(work & in_todo[owner])  # rows are stored drone by drone
+            vv, kk = solve_ragged(p3[todo], rot[todo], lo3[todo], hi3[todo], soft_a[sel], soft_b[sel],
+                                  wcount[todo], batch.omega)
+            v[todo, :3] = vv
+            ok[todo] = kk
+            for i in todo[~kk]:
+                status[i] = "no feasible vertex"
+            # rows of these drones that their optimum violates and that are not in the working set
+            cand = np.flatnonzero(in_todo[owner] & ~work)
+            if cand.size == 0:
+                todo = todo[:0]
+                break
+            viol = np.einsum("rj,rj->r", soft_a[cand], v[owner[cand], :3]) - soft_b[cand] < -1e-12
+            new_rows = cand[viol]
+            if new_rows.size == 0:
+                todo = todo[:0]
+                break
+            work[new_rows] = True
+            added = np.bincount(owner[new_rows], minlength=n)
+            wcount += added
+            todo = np.flatnonzero(added)
         big.extend(todo.tolist())  # did not settle within the rounds: the general solver decides
         for i in big:
+            self.fallback_count += 1
             sol = self._fb().solve(batch.problem(int(i)))
             ok[i] = sol.ok
+            status[i] = "optimal" if sol.ok else sol.status
             if sol.ok:
                 v[i] = sol.v
                 v[i, 3] = np.clip(p[i, 3], batch.lo[i, 3], batch.hi[i, 3])
-            else:
-                status[i] = sol.status
-        slack = np.maximum(0.0, batch.soft_b - np.einsum("rj,rj->r", batch.soft_a, v[owner, :3]))
-        obj = np.abs(v[:, :3] - p[:, :3]).sum(axis=1) + batch.omega * np.bincount(owner, weights=slack, minlength=n)
+        slack = np.maximum(0.0, soft_b - np.einsum("rj,rj->r", soft_a, v[owner, :3]))
+        obj = np.abs(v[:, :3] - p3).sum(axis=1) + batch.omega * np.bincount(owner, weights=slack, minlength=n)
         obj = obj + yaw_cost
         elapsed = time.perf_counter() - t0
         return BatchSolution(ok, v, obj, status, np.full(n, elapsed / max(n, 1)))
