@@ -8,7 +8,7 @@ drone or one batched call).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -116,11 +116,28 @@ class LPController:
         backend: a registered backend name (``highs``, ``scipy``, ``clp``, ...) or an instance.
     """
 
-    def __init__(self, config: ControllerConfig, backend: str | Backend = "highs", **backend_options) -> None:
+    def __init__(self, config: ControllerConfig, backend: str | Backend = "highs", warm_start: bool = True,
+                 **backend_options) -> None:
         self.config = config
         self.backend = get_backend(backend, **backend_options) if isinstance(backend, str) else backend
         self.redo_count = 0
         """Drone-steps whose optimum was faster than the first peer search assumed (re-solved)."""
+        self.warm_start = warm_start
+        """Hand the backend the rows (drone, family, peer or plane) that were tight at each drone's
+        previous optimum (``LPBatch.warm``); a hint for cutting-plane solvers, never a constraint."""
+        self._warm_keys = np.zeros(0, dtype=np.int64)
+
+    @staticmethod
+    def _row_keys(ids: np.ndarray, batch: LPBatch) -> np.ndarray:
+        owner = np.repeat(np.asarray(ids, dtype=np.int64), np.diff(batch.soft_offsets))
+        return (owner << 32) | (batch.soft_kind.astype(np.int64) << 24) | (batch.soft_ref.astype(np.int64) & 0xFFFFFF)
+
+    def _with_warm(self, batch: LPBatch, ids: np.ndarray) -> LPBatch:
+        if not self.warm_start or self._warm_keys.size == 0 or batch.soft_b.size == 0:
+            return batch
+        keys = self._row_keys(ids, batch)
+        pos = np.minimum(np.searchsorted(self._warm_keys, keys), self._warm_keys.size - 1)
+        return replace(batch, warm=self._warm_keys[pos] == keys)
 
     def step(self, inputs: ControlInputs) -> StepResult:
         """One control step. Never raises on sensor data: non-finite inputs, solver errors and
@@ -139,6 +156,7 @@ class LPController:
             pid = v_d * (1.0 + prof_.kd_velocity) + prof_.kp_position_per_s * err + prof_.kd_velocity * v_e
             guess = np.maximum(v_e, pid) + SPEED_GUESS_MARGIN_MPS
         batch, finite, fresh = build_batch(inputs, cfg, guess)
+        batch = self._with_warm(batch, inputs.ids)
         build_s = time.perf_counter() - t0
 
         velocity = np.zeros((n, 4))
@@ -170,6 +188,7 @@ class LPController:
                 t2 = time.perf_counter()
                 full_guess = np.where(fast, np.inf, batch.speed_searched)
                 batch, finite, fresh = build_batch(inputs, cfg, full_guess)
+                batch = self._with_warm(batch, inputs.ids)
                 build_s += time.perf_counter() - t2
                 redo = np.flatnonzero(fast)
                 sol = self.backend.solve_batch(batch.subset(redo))
@@ -227,6 +246,8 @@ class LPController:
         active = np.bitwise_or.reduce(np.where(at, batch.box_kind, 0), axis=1).astype(np.int64)
         tight = (residual <= ACTIVE_TOL) & opt[owner]
         np.bitwise_or.at(active, owner[tight], batch.soft_kind[tight])
+        if self.warm_start:
+            self._warm_keys = np.sort(self._row_keys(inputs.ids, batch)[tight])
         active[~opt] = 0
         active[~fresh] |= int(Active.GATE)
         max_slack = np.zeros(n)

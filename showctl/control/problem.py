@@ -101,6 +101,9 @@ class LPBatch:
     speed_searched: np.ndarray = field(default=None)  # type: ignore[assignment]
     """(N,) the speed the peer search assumed (exact when the optimum is no faster; −1 when the
     sidestep reference was faster than the search, which forces the full search)."""
+    warm: np.ndarray = field(default=None)  # type: ignore[assignment]
+    """(R,) bool or None: rows a solver may start from (the controller marks the rows that were
+    tight at the drone's previous optimum). A hint only: it never changes the optimum."""
 
     @property
     def n(self) -> int:
@@ -126,11 +129,10 @@ class LPBatch:
         """The LPs of the drones in ``index`` (a new batch)."""
         index = np.asarray(index, dtype=np.int64)
         counts = np.diff(self.soft_offsets)[index]
-        rows = (
-            np.concatenate([np.arange(self.soft_offsets[i], self.soft_offsets[i + 1]) for i in index])
-            if index.size
-            else np.zeros(0, np.int64)
-        ).astype(np.int64)
+        starts = np.zeros(index.size, dtype=np.int64)
+        np.cumsum(counts[:-1], out=starts[1:])
+        total = int(counts.sum())
+        rows = np.repeat(self.soft_offsets[index] - starts, counts) + np.arange(total, dtype=np.int64)
         return LPBatch(
             v_pid=self.v_pid[index], omega=self.omega, box_rot=self.box_rot[index],
             lo=self.lo[index], hi=self.hi[index], box_kind=self.box_kind[index],
@@ -140,6 +142,7 @@ class LPBatch:
             n_candidates=None if self.n_candidates is None else self.n_candidates[index],
             speed_cap=None if self.speed_cap is None else self.speed_cap[index],
             speed_searched=None if self.speed_searched is None else self.speed_searched[index],
+            warm=None if self.warm is None else self.warm[rows],
         )
 
 

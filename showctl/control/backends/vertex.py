@@ -212,6 +212,21 @@ def solve_group(p, rot, lo, hi, a, b, omega):
     return v, f, ok
 
 
+def _most_violated(rows: np.ndarray, resid: np.ndarray, owner: np.ndarray, k: int, local: bool = False) -> np.ndarray:
+    """Of the violated ``rows``, the ``k`` most violated of each drone (all when k ≤ 0).
+
+    ``resid`` is indexed by row (or, with ``local``, aligned with ``rows``)."""
+    if k <= 0 or rows.size == 0:
+        return rows
+    r = resid if local else resid[rows]
+    own = owner[rows]
+    order = np.lexsort((r, own))  # by drone, most violated first
+    own_sorted = own[order]
+    first = np.flatnonzero(np.r_[True, own_sorted[1:] != own_sorted[:-1]])
+    rank = np.arange(own_sorted.size) - np.repeat(first, np.diff(np.r_[first, own_sorted.size]))
+    return np.sort(rows[order[rank < k]])
+
+
 class VertexBackend(Backend):
     """Exact batched solver (see module docstring).
 
@@ -221,14 +236,22 @@ class VertexBackend(Backend):
             solve, measured with ``showctl bench lp``).
         fallback: name of the backend for those drones.
         max_rounds: cutting-plane rounds before a drone goes to the fallback.
+        start_rows, add_rows: a drone's working set starts with its ``start_rows`` rows most
+            violated where v_pid enters the box, and each round adds the ``add_rows`` rows its
+            optimum violates most (≤ 0: all of them). The optimum rarely has more than two rows
+            tight or violated, while a crowd can violate twenty at v_pid, and the enumeration
+            grows as m³: small steps are much cheaper than large working sets.
     """
 
     name = "vertex"
     batched = True
 
-    def __init__(self, max_rows: int = 32, fallback: str = "highs", max_rounds: int = 8) -> None:
+    def __init__(self, max_rows: int = 32, fallback: str = "highs", max_rounds: int = 12,
+                 start_rows: int = 2, add_rows: int = 2) -> None:
         self.max_rows = max_rows
         self.max_rounds = max_rounds
+        self.start_rows = start_rows
+        self.add_rows = add_rows
         self._fallback_name = fallback
         self._fallback: Backend | None = None
         self.fallback_count = 0
@@ -281,7 +304,10 @@ class VertexBackend(Backend):
         work = np.zeros(owner.size, dtype=bool)
         if todo.size and owner.size:
             v_ref = np.einsum("nkj,nk->nj", rot, np.clip(bp, lo3, hi3))
-            work = np.einsum("rj,rj->r", soft_a, v_ref[owner]) < soft_b
+            resid = np.einsum("rj,rj->r", soft_a, v_ref[owner]) - soft_b
+            work[_most_violated(np.flatnonzero(resid < 0), resid, owner, self.start_rows)] = True
+            if batch.warm is not None:
+                work |= batch.warm  # the rows tight at the previous optimum: often all it needs
         wcount = np.bincount(owner[work], minlength=n)
         big: list[int] = []
         for _ in range(self.max_rounds):
@@ -307,8 +333,9 @@ class VertexBackend(Backend):
             if cand.size == 0:
                 todo = todo[:0]
                 break
-            viol = np.einsum("rj,rj->r", soft_a[cand], v[owner[cand], :3]) - soft_b[cand] < -1e-12
-            new_rows = cand[viol]
+            resid = np.einsum("rj,rj->r", soft_a[cand], v[owner[cand], :3]) - soft_b[cand]
+            viol = resid < -1e-12
+            new_rows = _most_violated(cand[viol], resid[viol], owner, self.add_rows, local=True)
             if new_rows.size == 0:
                 todo = todo[:0]
                 break
