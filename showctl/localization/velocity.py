@@ -47,26 +47,36 @@ def predict_velocity(
         return v
     start = np.maximum(velocity_stamp_s, t_s - max_horizon_s)
     items = list(history)
+    if not items:
+        return v
+    times = np.array([it[0] for it in items])
+    t_next = np.append(times[1:], t_s)
+    # commands that ended before every drone's stamp act on no one: start at the first that can
+    first = int(np.searchsorted(t_next, float(np.min(start[ok])), side="right"))
     k = np.asarray(profile.drag_per_s)
     g = np.asarray(profile.tilt_gain_mps2)
-    for idx, (tc, cmd, yaw) in enumerate(items):
-        t_next = items[idx + 1][0] if idx + 1 < len(items) else t_s
-        lo = np.maximum(tc, start)
-        dt = np.clip(t_next - lo, 0.0, None)
+    attitude = profile.command_mode == "attitude"
+    tau = max(profile.attitude_lag_s, 1e-3)
+    for idx in range(first, len(items)):
+        tc, cmd, yaw = items[idx]
+        dt = t_next[idx] - np.maximum(tc, start)
         use = ok & (dt > 0)
         if not use.any():
             continue
-        if profile.command_mode == "attitude":
-            c, s = np.cos(yaw[use]), np.sin(yaw[use])
-            vx, vy = v[use, 0], v[use, 1]
-            w = np.stack([c * vx + s * vy, -s * vx + c * vy], axis=1)
-            w_inf = g * cmd[use, :2] / k  # steady body velocity under this tilt
-            decay = np.exp(-k[None, :] * dt[use, None])
-            w = w_inf + (w - w_inf) * decay
-            v[use, 0] = c * w[:, 0] - s * w[:, 1]
-            v[use, 1] = s * w[:, 0] + c * w[:, 1]
+        dt = np.where(use, dt, 0.0)
+        vx, vy = v[:, 0], v[:, 1]
+        if attitude:
+            c, s = np.cos(yaw), np.sin(yaw)
+            w_inf = g * cmd[:, :2] / k  # steady body velocity under this tilt
+            decay = np.exp(-k[None, :] * dt[:, None])
+            w0 = w_inf[:, 0] + (c * vx + s * vy - w_inf[:, 0]) * decay[:, 0]
+            w1 = w_inf[:, 1] + (-s * vx + c * vy - w_inf[:, 1]) * decay[:, 1]
+            nx, ny = c * w0 - s * w1, s * w0 + c * w1
         else:
-            tau = max(profile.attitude_lag_s, 1e-3)
-            decay = np.exp(-dt[use] / tau)[:, None]
-            v[use, :2] = cmd[use, :2] + (v[use, :2] - cmd[use, :2]) * decay
+            decay = np.exp(-dt / tau)
+            nx = cmd[:, 0] + (vx - cmd[:, 0]) * decay
+            ny = cmd[:, 1] + (vy - cmd[:, 1]) * decay
+        # rows not predicted over this command keep their value exactly
+        v[:, 0] = np.where(use, nx, vx)
+        v[:, 1] = np.where(use, ny, vy)
     return v

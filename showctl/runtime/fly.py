@@ -31,7 +31,7 @@ from showctl.control import LPController
 from showctl.fleet.base import Fleet, FleetState
 from showctl.records import DroneMode, Event, EventKind, TickRecord
 from showctl.runtime.clock import RealTimeClock
-from showctl.runtime.runner import OperatorCommands, RunOptions, ShowRunner
+from showctl.runtime.runner import _CONTROLLED, OperatorCommands, RunOptions, ShowRunner
 from showctl.runtime.summary import RunSummary
 
 ActionKind = Literal["hold", "resume", "land", "stop", "quit"]
@@ -338,7 +338,7 @@ class FlySession:
                 self._take_actions(rec.t_s)
                 self._landing_watchdog(rec)
                 if (not self._auto_landed and rec.t_s >= end + self.options.settle_timeout_s
-                        and np.isin(runner.mode, _FLYING).any()):
+                        and _CONTROLLED[runner.mode].any()):
                     self._auto_landed = True
                     self._event(rec.t_s, EventKind.INFO, "the show is over: landing every drone still in the air")
                     runner.operator.land_all = True

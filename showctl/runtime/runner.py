@@ -38,6 +38,22 @@ from showctl.runtime.summary import RunSummary, SummaryAccumulator
 
 
 _FALLBACKS = np.array([int(s) for s in LPStatus if s.is_fallback])
+
+
+def _mode_table(*modes: DroneMode) -> np.ndarray:
+    """Lookup table: ``table[mode]`` is True for the given modes (np.isin without its overhead)."""
+    table = np.zeros(max(int(m) for m in DroneMode) + 1, dtype=bool)
+    table[[int(m) for m in modes]] = True
+    return table
+
+
+_CONTROLLED = _mode_table(DroneMode.SHOW, DroneMode.HOLD, DroneMode.LANDING)
+_IN_SHOW = _mode_table(DroneMode.SHOW, DroneMode.HOLD)
+_DOWN = _mode_table(DroneMode.LANDED, DroneMode.STOPPED)
+_IS_FALLBACK = np.zeros(max(int(s) for s in LPStatus) + 1, dtype=bool)
+_IS_FALLBACK[_FALLBACKS] = True
+SAFETY_DENSE_MAX = 256
+"""Up to this many drones the nearest neighbours are found with dense distances, above it with a k-d tree."""
 GROUND_TOLERANCE_M = 0.05
 """Below ground + this, the outer fence floor is not judged (poses are noisy, the ground is solid)."""
 
@@ -166,12 +182,23 @@ class ShowRunner:
         names = self.show.drone_names
         if n < 2 or not np.isfinite(pos).all():
             return np.full(n, np.inf), None
-        tree = cKDTree(pos)
-        d, j = tree.query(pos, k=2)
-        nearest = d[:, 1]
-        i_min = int(np.argmin(nearest))
-        pair = (float(nearest[i_min]), min(i_min, int(j[i_min, 1])), max(i_min, int(j[i_min, 1])))
-        close = tree.query_pairs(stage.d_safe_m, output_type="ndarray")
+        if n <= SAFETY_DENSE_MAX:
+            diff = pos[:, None, :] - pos[None, :, :]
+            dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+            np.fill_diagonal(dist, np.inf)
+            jn = np.argmin(dist, axis=1)
+            nearest = dist[np.arange(n), jn]
+            i_min = int(np.argmin(nearest))
+            pair = (float(nearest[i_min]), min(i_min, int(jn[i_min])), max(i_min, int(jn[i_min])))
+            ci, cj = np.nonzero(np.triu(dist <= stage.d_safe_m, 1))
+            close = np.stack([ci, cj], axis=1)
+        else:
+            tree = cKDTree(pos)
+            d, j = tree.query(pos, k=2)
+            nearest = d[:, 1]
+            i_min = int(np.argmin(nearest))
+            pair = (float(nearest[i_min]), min(i_min, int(j[i_min, 1])), max(i_min, int(j[i_min, 1])))
+            close = tree.query_pairs(stage.d_safe_m, output_type="ndarray")
         now_dsafe, now_viol = set(), set()
         dists = np.linalg.norm(pos[close[:, 0]] - pos[close[:, 1]], axis=1) if len(close) else np.zeros(0)
         for (a, b), dist in zip(close.tolist(), dists.tolist()):
@@ -193,6 +220,7 @@ class ShowRunner:
     def _targets(self, t_s: float, est: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         traj = self.show.trajectories
         dpose = traj.evaluate(t_s, 0)
+        self._nominal_pose = dpose.copy()
         dvel = traj.evaluate(t_s, 1)
         dacc = traj.evaluate(t_s, 2)
         rejoin = self._rejoin & (self.mode == int(DroneMode.SHOW))
@@ -304,14 +332,14 @@ class ShowRunner:
             # landing handover: the end of the trajectory near the ground goes to the autopilot
             done = (t >= self._traj_end) | (self.mode == int(DroneMode.LANDING))
             low = est[:, 2] - stage.ground_z_m < opts.handover_height_m
-            hand = done & low & np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)])
+            hand = done & low & _CONTROLLED[self.mode]
             if hand.any():
                 self.mode[hand] = int(DroneMode.LANDED)  # autopilot descends; controller off
                 for i in np.flatnonzero(hand):
                     self._event(t, EventKind.DRONE_LANDED, (i,), f"{show.drone_names[i]} handed to the autopilot to land")
 
             dpose, dvel, dacc = self._targets(t, est)
-            control = np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)]) & state.link_ok
+            control = _CONTROLLED[self.mode] & state.link_ok
             shared = self.bus.snapshot(t)
             inputs = ControlInputs(t, ids[control], est[control], vel[control],
                                    state.pose_stamp_s[control], dpose[control], dvel[control], shared,
@@ -330,7 +358,7 @@ class ShowRunner:
                 command[control], lp_v[control], status[control] = res.command, res.velocity, res.status
                 active[control], objective[control], max_slack[control] = res.active, res.objective, res.max_slack
                 n_rows[control], solve_s[control] = res.n_constraints, res.solve_time_s
-                fell = np.isin(res.status, _FALLBACKS)
+                fell = _IS_FALLBACK[res.status]
                 if fell.any():
                     idx = np.flatnonzero(control)
                     for j in np.flatnonzero(fell):  # not k: k counts the ticks
@@ -380,12 +408,12 @@ class ShowRunner:
                 self._event(t, EventKind.FENCE_VIOLATION, (i,), f"{show.drone_names[i]} outside the geofence by {fence_out[i]:.2f} m",
                             fence_out[i], 0.0)
             if opts.land_outside_fence:
-                for i in np.flatnonzero(out_now & np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD)])):
+                for i in np.flatnonzero(out_now & _IN_SHOW[self.mode]):
                     if i not in self.operator.land:
                         self.operator.land.add(int(i))
                         self._event(t, EventKind.INFO, (i,), f"{show.drone_names[i]} outside the outer fence: landing it in place")
             self._outside = out_now
-            tracking = np.linalg.norm(judge[:, :3] - show.trajectories.evaluate(t, 0)[:, :3], axis=1)
+            tracking = np.linalg.norm(judge[:, :3] - self._nominal_pose[:, :3], axis=1)
             tracked = self.mode == int(DroneMode.SHOW)
             self._summary.add(t, pair, tracking, tracked, fence_out, inner_out, status, solve_s, lost_now, late > opts.dt_s)
 
@@ -400,7 +428,7 @@ class ShowRunner:
             self.last_state = state
             yield rec
             k += 1
-            down = np.isin(self.mode, [int(DroneMode.LANDED), int(DroneMode.STOPPED)]) & state.on_ground
+            down = _DOWN[self.mode] & state.on_ground
             settled = np.all(down | (self.mode == int(DroneMode.LOST)))
             if (t >= end or self.end_when_settled) and (settled or t >= deadline):
                 break
@@ -425,7 +453,7 @@ class ShowRunner:
         self._link_was_ok = ok.copy()
         limit = self.options.link_lost_after_s
         if limit is not None:
-            flying = np.isin(self.mode, [int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING)])
+            flying = _CONTROLLED[self.mode]
             lost = flying & ~ok & (t_s - self._link_down_since >= limit)
             for i in np.flatnonzero(lost):
                 self.mode[i] = int(DroneMode.LOST)
