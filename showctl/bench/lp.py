@@ -6,12 +6,18 @@ desired yaw within ±0.5 rad; own and desired velocity uniform in the 3 m/s ball
 uniform in ±0.5 rad/s; the m other drones uniform in a cube centred on the drone with volume
 8·m m³ (about one drone per 8 m³). Velocity-level constraints, d_safe 1 m, a_max 0.2 m/s²,
 no geofence, fresh pose — so the LP has exactly m soft rows unless pruning is on.
+
+A batched backend (``vertex``) is timed as it runs in the controller: many of these LPs, each one
+drone with its own m peers (an explicit peer list, :class:`PeerLists`, so no LP sees another's
+peers), built in one ``build_batch`` call and solved in one ``solve_batch`` call; it reports the
+batch's time divided by its LPs. The batched LPs are the same LPs as the one-at-a-time ones, row
+for row (tested).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -41,6 +47,44 @@ def random_lp_inputs(n_constraints: int, rng: np.random.Generator) -> ControlInp
     return ControlInputs(0.0, np.array([0]), pose[None], vel[None], np.zeros(1), desired[None], dvel[None], shared)
 
 
+@dataclass(frozen=True)
+class PeerLists(SharedStates):
+    """Shared states in which row j is a peer of own drone ``owner[j]`` only (build_batch's
+    candidate search honours it): independent LPs in one batch."""
+
+    owner: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        owner = np.asarray(self.owner, dtype=np.int64).reshape(-1)
+        if owner.shape != (self.n,):
+            raise ValueError(f"owner must be ({self.n},), got {owner.shape}")
+        object.__setattr__(self, "owner", owner)
+
+
+def batch_of(lps: list[ControlInputs]) -> ControlInputs:
+    """Independent one-drone LPs as one batch: drone k keeps exactly LP k's peers (ids renumbered
+    so no drone and peer share an id)."""
+    sizes = np.array([lp.shared.n for lp in lps], dtype=np.int64)
+    base = np.concatenate([[0], np.cumsum(sizes + 1)[:-1]])
+    own_ids = base
+    peer_ids = np.concatenate([b + 1 + np.arange(s) for b, s in zip(base, sizes)]) if lps else np.zeros(0, np.int64)
+    shared = PeerLists(
+        peer_ids, np.concatenate([lp.shared.positions_m for lp in lps]),
+        np.concatenate([lp.shared.stamps_s for lp in lps]), owner=np.repeat(np.arange(len(lps)), sizes),
+    )
+    cat = lambda name: np.concatenate([getattr(lp, name) for lp in lps])  # noqa: E731
+    return ControlInputs(lps[0].t_s, own_ids, cat("pose"), cat("velocity"), cat("pose_stamp_s"),
+                         cat("desired_pose"), cat("desired_velocity"), shared)
+
+
+BATCH_ROWS = 25_000
+"""Peer rows per timed batch (1000 LPs of 5 rows in one batch, 5 LPs of 5000: larger batches of
+large LPs leave the cache and build slower per row, measured)."""
+MIN_SAMPLES = 5
+"""A batched backend is timed over at least this many batches (repeating the LPs if needed)."""
+
+
 BENCH_CONFIG = ControllerConfig(d_safe_m=1.0, a_max_mps2=(0.2, 0.2, 0.2), fence=None)
 
 
@@ -60,18 +104,50 @@ class LPBenchRow:
     batched: bool
     failures: int
 
+    batch_size: int = 1
+    """LPs per timed batch (1: one at a time)."""
+
     def as_dict(self) -> dict:
         return asdict(self)
 
 
+def _time_batched(backend, inputs: list[ControlInputs], config, progress=None) -> tuple:
+    """Per-LP build and solve times of batches of ``inputs`` (batch time / LPs, one sample per batch)."""
+    n_lps = len(inputs)
+    size = max(1, inputs[0].shared.n)
+    per = max(1, min(n_lps, BATCH_ROWS // size))
+    chunks = [inputs[k:k + per] for k in range(0, n_lps, per)]
+    combined = [batch_of(c) for c in chunks]
+    repeats = max(1, -(-MIN_SAMPLES // len(chunks)))
+    build_t, solve_t, rows, failures = [], [], np.zeros(n_lps), 0
+    for rep in range(repeats):
+        k0 = 0
+        for chunk, inp in zip(chunks, combined):
+            t0 = time.perf_counter()
+            batch, _, _ = build_batch(inp, config)
+            t1 = time.perf_counter()
+            sol = backend.solve_batch(batch)
+            t2 = time.perf_counter()
+            build_t.append((t1 - t0) / len(chunk))
+            solve_t.append((t2 - t1) / len(chunk))
+            if rep == 0:
+                rows[k0:k0 + len(chunk)] = np.diff(batch.soft_offsets)
+                failures += int(np.count_nonzero(~sol.ok))
+                if progress:
+                    progress(len(chunk))
+            k0 += len(chunk)
+    return np.array(build_t), np.array(solve_t), rows, failures, per
+
+
 def run_lp_bench(
     sizes: list[int], n_lps: int, backends: list[str], seed: int = 0, prune: bool = False,
-    progress=None,
+    progress=None, batch: bool = True,
 ) -> list[LPBenchRow]:
     """Time building and solving ``n_lps`` random LPs per size and backend (same LPs for all).
 
     Args:
         progress: optional callable(advance: int) for a progress bar.
+        batch: time batched backends on batches of LPs (False: one LP at a time, like the others).
     """
     out: list[LPBenchRow] = []
     config = BENCH_CONFIG.model_copy(update={"prune_redundant": prune})
@@ -80,6 +156,17 @@ def run_lp_bench(
         inputs = [random_lp_inputs(size, rng) for _ in range(n_lps)]
         for name in backends:
             backend = get_backend(name)
+            if batch and backend.batched:
+                build_t, solve_t, rows, failures, per = _time_batched(backend, inputs, config, progress)
+                total = build_t + solve_t
+                out.append(LPBenchRow(
+                    backend=name, n_constraints=size, n_lps=n_lps,
+                    build_median_ms=float(np.median(build_t) * 1e3), build_p95_ms=float(np.percentile(build_t, 95) * 1e3),
+                    solve_median_ms=float(np.median(solve_t) * 1e3), solve_p95_ms=float(np.percentile(solve_t, 95) * 1e3),
+                    total_median_ms=float(np.median(total) * 1e3), rows_after_pruning=float(np.mean(rows)),
+                    batched=True, failures=failures, batch_size=per,
+                ))
+                continue
             build_t = np.empty(n_lps)
             solve_t = np.empty(n_lps)
             rows = np.empty(n_lps)
@@ -101,6 +188,6 @@ def run_lp_bench(
                 build_median_ms=float(np.median(build_t) * 1e3), build_p95_ms=float(np.percentile(build_t, 95) * 1e3),
                 solve_median_ms=float(np.median(solve_t) * 1e3), solve_p95_ms=float(np.percentile(solve_t, 95) * 1e3),
                 total_median_ms=float(np.median(total) * 1e3), rows_after_pruning=float(np.mean(rows)),
-                batched=backend.batched, failures=failures,
+                batched=False, failures=failures,
             ))
     return out

@@ -59,7 +59,15 @@ def _candidate_pairs(own_pos, own_ids, shared, radius):
     n, m = own_pos.shape[0], shared.n
     if n == 0 or m == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    if n * m <= DENSE_PAIR_LIMIT:
+    owner = getattr(shared, "owner", None)
+    if owner is not None:
+        # explicit peer lists (bench lp batches independent LPs): row j is a peer of drone owner[j] only
+        i = np.asarray(owner, dtype=np.int64)
+        j = np.arange(m, dtype=np.int64)
+        if np.isfinite(radius).any():
+            keep = np.linalg.norm(own_pos[i] - shared.positions_m, axis=1) <= radius[i]
+            i, j = i[keep], j[keep]
+    elif n * m <= DENSE_PAIR_LIMIT:
         d = np.linalg.norm(own_pos[:, None, :] - shared.positions_m[None, :, :], axis=2)
         mask = d <= radius[:, None]
         i, j = np.nonzero(mask)

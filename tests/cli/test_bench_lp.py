@@ -32,3 +32,23 @@ def test_unknown_backend_exit_2_no_traceback():
     r = runner.invoke(app, ["bench", "lp", "--n", "2", "-b", "nope"])
     assert r.exit_code == 2
     assert "Traceback" not in r.output
+
+
+def test_bench_lp_batched_vertex_json():
+    r = runner.invoke(app, ["bench", "lp", "--n", "12", "--sizes", "5,200", "--json", "-b", "vertex", "-b", "highs", "--prune"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.output)
+    assert data["batch"] is True
+    rows = {(x["backend"], x["n_constraints"]): x for x in data["rows"]}
+    for size in (5, 200):
+        v, h = rows[("vertex", size)], rows[("highs", size)]
+        assert v["batched"] and v["batch_size"] == 12 and not h["batched"] and h["batch_size"] == 1
+        assert v["failures"] == 0 and h["failures"] == 0
+        assert v["rows_after_pruning"] == h["rows_after_pruning"]  # the same LPs
+
+
+def test_bench_lp_no_batch_times_vertex_one_at_a_time():
+    r = runner.invoke(app, ["bench", "lp", "--n", "3", "--sizes", "5", "--json", "-b", "vertex", "--no-batch"])
+    assert r.exit_code == 0, r.output
+    row = json.loads(r.output)["rows"][0]
+    assert not row["batched"] and row["batch_size"] == 1 and row["failures"] == 0
