@@ -57,11 +57,12 @@ def _random_rotation(rng):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**31 - 1), g=st.integers(1, 6), yaw_only=st.booleans())
-def test_ragged_enumeration_matches_a_general_lp_for_any_rotation(seed, g, yaw_only):
-    # drones with different numbers of rows in one call; general rotations use the full triple set
+@given(seed=st.integers(0, 2**31 - 1), g=st.integers(1, 6), yaw_only=st.booleans(), no_rows=st.booleans())
+def test_ragged_enumeration_matches_a_general_lp_for_any_rotation(seed, g, yaw_only, no_rows):
+    # drones with different numbers of rows in one call; general rotations use the full triple set;
+    # drones without rows and a yaw-only box take the planar path; some boxes are pinned (gate)
     rng = np.random.default_rng(seed)
-    counts = rng.integers(0, 7, size=g)
+    counts = np.zeros(g, dtype=np.int64) if no_rows else rng.integers(0, 7, size=g)
     p = rng.uniform(-3, 3, size=(g, 3))
     if yaw_only:
         yaw = rng.uniform(-np.pi, np.pi, size=g)
@@ -72,6 +73,8 @@ def test_ragged_enumeration_matches_a_general_lp_for_any_rotation(seed, g, yaw_o
         rot = np.stack([_random_rotation(rng) for _ in range(g)])
     lo = -rng.uniform(0.2, 3, size=(g, 3))
     hi = rng.uniform(0.2, 3, size=(g, 3))
+    pinned = rng.uniform(size=g) < 0.2
+    lo[pinned] = hi[pinned] = rng.uniform(-1, 1, size=(int(pinned.sum()), 3))
     a = rng.normal(size=(int(counts.sum()), 3))
     a /= np.linalg.norm(a, axis=1, keepdims=True)
     b = rng.uniform(-2, 2, size=a.shape[0])  # some rows cannot be met inside the box: slack needed

@@ -76,6 +76,44 @@ def _is_yaw_only(rot: np.ndarray) -> bool:
     return bool(np.all(rot[:, 2, 2] == 1.0) and not np.any(rot[:, 2, :2]) and not np.any(rot[:, :2, 2]))
 
 
+_PLANAR_P, _PLANAR_Q = (np.array(x) for x in zip(*[(i, j) for i in range(6) for j in range(i + 1, 6)
+                                                      if (i, j) not in ((2, 4), (3, 5))]))
+
+
+def _solve_planar(p, rot, lo, hi):
+    """Drones without soft rows and with a yaw-only B: the LP separates into ż (v_z = clip(p_z))
+    and a 2-D L1 problem over the rotated rectangle, whose optimum is one of the 13 vertices of the
+    lines u_x = 0, u_y = 0 and the four edges (u = v − p). Returns v (G, 3), ok (G,)."""
+    g = p.shape[0]
+    cs, sn = rot[:, 0, 0], rot[:, 0, 1]
+    bp = np.einsum("gkj,gj->gk", rot, p)
+    lo_u, hi_u = lo - bp, hi - bp
+    one, zero = np.ones(g), np.zeros(g)
+    # lines n·u = c: u_x = 0, u_y = 0, B_0·u = lo_0, B_1·u = lo_1, B_0·u = hi_0, B_1·u = hi_1
+    nx = np.stack([one, zero, cs, -sn, cs, -sn], axis=1)
+    ny = np.stack([zero, one, sn, cs, sn, cs], axis=1)
+    c = np.stack([zero, zero, lo_u[:, 0], lo_u[:, 1], hi_u[:, 0], hi_u[:, 1]], axis=1)
+    xp, yp, cp = nx[:, _PLANAR_P], ny[:, _PLANAR_P], c[:, _PLANAR_P]
+    xq, yq, cq = nx[:, _PLANAR_Q], ny[:, _PLANAR_Q], c[:, _PLANAR_Q]
+    det = xp * yq - yp * xq
+    good = np.abs(det) > DET_TOL
+    inv = 1.0 / np.where(good, det, 1.0)
+    ux = (cp * yq - cq * yp) * inv
+    uy = (xp * cq - xq * cp) * inv
+    tol = FEAS_TOL * (1.0 + np.abs(lo) + np.abs(hi))
+    w0 = cs[:, None] * ux + sn[:, None] * uy
+    w1 = cs[:, None] * uy - sn[:, None] * ux
+    feasible = (good & (w0 >= (lo_u[:, 0] - tol[:, 0])[:, None]) & (w0 <= (hi_u[:, 0] + tol[:, 0])[:, None])
+                & (w1 >= (lo_u[:, 1] - tol[:, 1])[:, None]) & (w1 <= (hi_u[:, 1] + tol[:, 1])[:, None]))
+    f = np.where(feasible, np.abs(ux) + np.abs(uy), np.inf)
+    best = np.argmin(f, axis=1)
+    idx = np.arange(g)
+    ok = np.isfinite(f[idx, best])
+    w = np.stack([w0[idx, best], w1[idx, best], np.clip(0.0, lo_u[:, 2], hi_u[:, 2])], axis=1)
+    bvb = np.clip(w + bp, lo, hi)
+    return np.einsum("gkj,gk->gj", rot, bvb), ok
+
+
 def solve_ragged(p, rot, lo, hi, a_rows, b_rows, counts, omega):
     """Best feasible vertex for G drones, drone g with its own ``counts[g]`` soft rows.
 
@@ -89,6 +127,17 @@ def solve_ragged(p, rot, lo, hi, a_rows, b_rows, counts, omega):
     g = p.shape[0]
     counts = np.asarray(counts, dtype=np.int64)
     yaw_only = _is_yaw_only(rot)
+    if yaw_only:
+        planar = counts == 0
+        if planar.any():
+            v_out = np.empty((g, 3))
+            ok = np.empty(g, dtype=bool)
+            v_out[planar], ok[planar] = _solve_planar(p[planar], rot[planar], lo[planar], hi[planar])
+            rest = ~planar
+            if rest.any():
+                v_out[rest], ok[rest] = solve_ragged(p[rest], rot[rest], lo[rest], hi[rest], a_rows, b_rows,
+                                                     counts[rest], omega)
+            return v_out, ok
     n_rows = int(counts.sum())
     rstart = np.zeros(g, dtype=np.int64)
     np.cumsum(counts[:-1], out=rstart[1:])
