@@ -53,6 +53,8 @@ class Active(IntFlag):
     """A vertical-speed, yaw-rate or horizontal-speed bound (eq. 16)."""
     GATE = 16
     """The localization gate (eq. 14) with c = 0: the drone hovers."""
+    AVOID = 32
+    """A time-horizon avoidance row (ORCA half-space; beyond the paper, ControllerConfig.avoidance)."""
 
 
 class DroneMode(IntEnum):

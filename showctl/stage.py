@@ -95,6 +95,8 @@ class Stage(BaseModel):
     default. ``static`` is the paper's controller (positions only)."""
     sidestep: bool | None = None
     """The right-hand sidestep (ControllerConfig.sidestep_gain); None = showctl's default, False = off."""
+    avoidance: Literal["none", "orca"] | None = None
+    """Time-horizon avoidance rows (ControllerConfig.avoidance); None = showctl's default, ``none`` = the paper."""
     ground_z_m: float = 0.0
     """Ground level (z of the homes)."""
     floor_release_height_m: float = Field(default=1.0, ge=0)

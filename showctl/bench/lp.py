@@ -85,7 +85,7 @@ MIN_SAMPLES = 5
 """A batched backend is timed over at least this many batches (repeating the LPs if needed)."""
 
 
-BENCH_CONFIG = ControllerConfig(d_safe_m=1.0, a_max_mps2=(0.2, 0.2, 0.2), fence=None)
+BENCH_CONFIG = ControllerConfig(d_safe_m=1.0, a_max_mps2=(0.2, 0.2, 0.2), fence=None, avoidance="none")  # the paper's LP: safe-distance rows only
 
 
 @dataclass

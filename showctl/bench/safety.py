@@ -160,7 +160,8 @@ def controllers(stage_config: ControllerConfig) -> dict[str, ControllerConfig]:
     """The LP controllers compared: the paper's and showctl's default (feed-forward on both, so
     that tracking compares like with like; the paper's own experiments run it off)."""
     return {
-        "paper": stage_config.model_copy(update={"peer_model": "static", "sidestep_gain": 0.0}),
+        "paper": stage_config.model_copy(update={"peer_model": "static", "sidestep_gain": 0.0, "avoidance": "none",
+                                                 "avoidance_sidestep_gain": 0.0, "cap_target_speed": False}),
         "showctl": stage_config,
     }
 

@@ -82,6 +82,72 @@ def _candidate_pairs(own_pos, own_ids, shared, radius):
     return i[keep], j[keep]
 
 
+def _cap_horizontal(v: np.ndarray, vmax_mps: float) -> np.ndarray:
+    """v (N, 4) with its horizontal part scaled down to at most ``vmax_mps``."""
+    h = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
+    over = h > vmax_mps
+    if not over.any():
+        return v
+    out = v.copy()
+    out[over, :2] *= (vmax_mps / h[over])[:, None]
+    return out
+
+
+AVOIDANCE_REACH_MPS = 1.0
+"""Avoidance rows are made for peers whose velocity obstacle lies within |v_e − v_j| + this."""
+
+
+def _peer_velocities(inputs: ControlInputs, config: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) each peer's velocity as shared (its intent where given) and (M,) whether it is fresh;
+    a peer that shares none, or is stale, counts as standing still."""
+    shared = inputs.shared
+    if shared.velocities_mps is None:
+        return np.zeros((shared.n, 3)), np.zeros(shared.n, dtype=bool)
+    v = shared.velocities_mps if shared.intents_mps is None else shared.intents_mps
+    fresh = ((inputs.t_s - shared.stamps_s) <= config.localization_timeout_s) & np.isfinite(v).all(axis=1)
+    return np.where(fresh[:, None], v, 0.0), fresh
+
+
+def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarray, j: np.ndarray,
+                    vel: np.ndarray, radius_m: np.ndarray):
+    """ORCA rows (config.avoidance) for candidate pairs (i, j), scaled to their weight.
+
+    A row n̂·v ≥ n̂·(v_e + ρu) with slack costs ω per unit; scaled by w/ω it costs w per m/s
+    (the LP is the same as one with a per-row weight). Returns owner, a, b, peer id.
+    """
+    shared = inputs.shared
+    v_peer, fresh = _peer_velocities(inputs, config)
+    radius_m = np.broadcast_to(np.asarray(radius_m, float), i.shape)
+    # own velocity as the peers see it (the drone's own shared intent where there is one), so that
+    # both drones of a pair compute the same relative velocity and their half-shares add up
+    own_v = vel[:, :3].copy()
+    if shared.n and shared.intents_mps is not None:
+        order = np.argsort(shared.ids, kind="stable")
+        k = np.clip(np.searchsorted(shared.ids[order], inputs.ids), 0, shared.n - 1)
+        row = order[k]
+        mine = (shared.ids[row] == inputs.ids) & fresh[row]
+        own_v[mine] = v_peer[row[mine]]
+    rel_pos = shared.positions_m[j] - inputs.pose[i, :3]
+    rel_vel = own_v[i] - v_peer[j]
+    tau = config.avoidance_horizon_s
+    dist = np.linalg.norm(rel_pos, axis=1)
+    closing = np.einsum("mj,mj->m", rel_vel, rel_pos) > 0
+    # a pair already inside the radius gets a row only while it closes in (it then asks the
+    # approach to stop, no more: pushing apart is the safe-distance rows' business)
+    near = (dist > radius_m) | closing
+    near &= dist <= radius_m + tau * (np.linalg.norm(rel_vel, axis=1) + AVOIDANCE_REACH_MPS)
+    i, j, rel_pos, rel_vel, r = i[near], j[near], rel_pos[near], rel_vel[near], radius_m[near]
+    normals, u, _depth = rows.orca_planes(rel_pos, rel_vel, r, tau)
+    share = np.where(fresh[j], 0.5, 1.0)
+    b = np.einsum("mj,mj->m", normals, own_v[i] + share[:, None] * u)
+    scale = config.avoidance_weight / config.omega
+    direction = -rel_pos / np.maximum(np.linalg.norm(rel_pos, axis=1), 1e-9)[:, None]  # peer → drone
+    # no sidestep from a pair inside the radius: there is no meeting to resolve, and a sidestep
+    # there made drones that stand at d_safe orbit each other
+    direction[np.linalg.norm(rel_pos, axis=1) <= r] = 0.0
+    return i, normals * scale, b * scale, shared.ids[j], direction, ~fresh[j]
+
+
 def build_batch(
     inputs: ControlInputs, config: ControllerConfig, speed_bound_mps: np.ndarray | None = None
 ) -> tuple[LPBatch, np.ndarray, np.ndarray]:
@@ -122,6 +188,8 @@ def build_batch(
         if p.command_mode == "velocity":
             lead = np.array([p.vertical_lag_s] * 3 + [p.yaw_lag_s])
         v_pid = v_pid + acc * lead
+    if config.cap_target_speed:
+        v_pid = _cap_horizontal(v_pid, p.max_horizontal_speed_mps)
     box_rot, lo, hi, kind = _hard_box(inputs, config, pose, vel)
 
     lo, hi = rows.localization_gate(fresh, np.asarray(p.gate_bound_M, dtype=float), lo, hi)
@@ -132,7 +200,7 @@ def build_batch(
     vcap = np.sqrt((np.maximum(np.abs(lo[:, :3]), np.abs(hi[:, :3])) ** 2).sum(axis=1))
     speed = vcap if speed_bound_mps is None else np.minimum(vcap, speed_bound_mps)
 
-    parts_owner, parts_a, parts_b, parts_kind, parts_ref = [], [], [], [], []
+    parts_owner, parts_a, parts_b, parts_kind, parts_ref, parts_dir, parts_free = [], [], [], [], [], [], []
     sidestep_unsure = np.zeros(n, dtype=bool)
 
     # --- peers: safe distance (7)–(13) -------------------------------------------------------
@@ -147,6 +215,13 @@ def build_batch(
         radius = radius + 1e-6
     else:
         radius = np.full(n, np.inf)
+    if config.avoidance != "none" and shared.n:
+        # every peer whose velocity obstacle can be within reach (see _avoidance_rows)
+        v_own = np.linalg.norm(vel[:, :3], axis=1)
+        v_peer = _peer_velocities(inputs, config)[0]
+        reach = d_reach + config.avoidance_margin_m + config.avoidance_horizon_s * (v_own + float(np.linalg.norm(v_peer, axis=1).max())
+                                                        + AVOIDANCE_REACH_MPS)
+        radius = np.maximum(radius, reach + 1e-6)
     i, j = _candidate_pairs(own_pos, inputs.ids, shared, radius)
     n_candidates = np.bincount(i, minlength=n)
     if i.size:
@@ -167,6 +242,18 @@ def build_batch(
         parts_b.append(b)
         parts_kind.append(np.full(i.size, int(Active.PEER)))
         parts_ref.append(shared.ids[j])
+        parts_dir.append(normals)
+        parts_free.append(~_peer_velocities(inputs, config)[1][j])
+
+        if config.avoidance == "orca":
+            oi, oa, ob, oref, odir, ofree = _avoidance_rows(inputs, config, i, j, vel, d_safe + config.avoidance_margin_m)
+            parts_dir.append(odir)
+            parts_free.append(ofree)
+            parts_owner.append(oi)
+            parts_a.append(oa)
+            parts_b.append(ob)
+            parts_kind.append(np.full(oi.size, int(Active.AVOID)))
+            parts_ref.append(oref)
 
     # --- geofence (Sec. IV-C) ----------------------------------------------------------------
     if config.fence is not None:
@@ -187,6 +274,8 @@ def build_batch(
         parts_b.append(b)
         parts_kind.append(np.full(owner.size, int(Active.FENCE)))
         parts_ref.append(plane.astype(np.int64))
+        parts_dir.append(normals)
+        parts_free.append(np.ones(owner.size, dtype=bool))
         n_candidates = n_candidates + use.sum(axis=1)
 
     if parts_owner:
@@ -195,13 +284,15 @@ def build_batch(
         b = np.concatenate(parts_b)
         skind = np.concatenate(parts_kind)
         sref = np.concatenate(parts_ref)
+        sdir = np.concatenate(parts_dir)
+        sfree = np.concatenate(parts_free)
         if config.prune_redundant and owner.size:
             # Exact: a row that every v in the hard box satisfies can never bind or need slack.
             keep = rows.min_over_box(a, box_rot[owner, 0, 0], box_rot[owner, 0, 1], lo[owner, :3], hi[owner, :3]) < b
-            owner, a, b, skind, sref = owner[keep], a[keep], b[keep], skind[keep], sref[keep]
+            owner, a, b, skind, sref, sdir, sfree = (x[keep] for x in (owner, a, b, skind, sref, sdir, sfree))
         order = np.argsort(owner, kind="stable")
-        owner, a, b, skind, sref = owner[order], a[order], b[order], skind[order], sref[order]
-        if config.sidestep_gain > 0 and owner.size:
+        owner, a, b, skind, sref, sdir, sfree = (x[order] for x in (owner, a, b, skind, sref, sdir, sfree))
+        if owner.size and (config.sidestep_gain > 0 or (config.avoidance != "none" and config.avoidance_sidestep_gain > 0)):
             # The throttle is measured at v_pid brought into the hard box: there every pruned row is
             # satisfied, so the sidestep does not depend on pruning (exactness is kept).
             bp = np.einsum("nkj,nj->nk", box_rot, v_pid[:, :3])
@@ -210,8 +301,17 @@ def build_batch(
             peer = skind == int(Active.PEER)
             scale = 1.0 if config.safety_model == "velocity" else config.dt_s
             v_pid = v_pid.copy()
-            rows.add_sidestep(v_pid, owner[peer], a[peer], b[peer], a[peer] / scale, config.sidestep_gain,
-                              config.sidestep_max_mps, scale=scale, v_ref=v_ref)
+            # per-row scale back to m/s: avoidance rows carry their weight (w/ω)
+            avoid = skind == int(Active.AVOID)
+            # per-row gain / scale back to m/s (avoidance rows carry their weight w/ω)
+            row_scale = np.where(avoid, config.avoidance_weight / config.omega, scale)
+            row_gain = np.where(avoid, config.avoidance_sidestep_gain, config.sidestep_gain)
+            peer = peer | avoid
+            rows.add_sidestep(v_pid, owner[peer], a[peer] * row_gain[peer, None], b[peer] * row_gain[peer], sdir[peer],
+                              1.0, config.sidestep_max_mps, scale=row_scale[peer], v_ref=v_ref,
+                              free_side=sfree[peer])
+            if config.cap_target_speed:
+                v_pid = _cap_horizontal(v_pid, p.max_horizontal_speed_mps)
     else:
         owner = np.zeros(0, np.int64)
         a = np.zeros((0, 3))

@@ -65,6 +65,28 @@ class ControllerConfig(BaseModel):
     constraints and their guarantees are unchanged. 0 = off (the paper)."""
     sidestep_max_mps: float = Field(default=2.0, ge=0)
     """Largest sidestep added to the tracking target."""
+    cap_target_speed: bool = True
+    """v_pid's horizontal part (with any sidestep) is capped at the profile's
+    max_horizontal_speed_mps: a drone far behind its trajectory (held up in a crowd, blown off)
+    catches up at cruise speed, not at the 15 m/s that K_P × 10 m asks for. Off = the paper."""
+    avoidance: Literal["none", "orca"] = "orca"
+    """Time-horizon avoidance rows beside the safe-distance rows: ``orca`` adds, per peer whose
+    velocity obstacle is within reach, ORCA's half-space n̂·v ≥ n̂·(v_e + ρu) (rows.orca_planes) as
+    a soft row weighted ``avoidance_weight`` — above tracking, far below ω, so it steers drones
+    round each other early and the same way, and never outweighs the safe distance. ρ = ½ for a
+    peer that shares a fresh velocity (each takes half, as ORCA does), 1 otherwise."""
+    avoidance_sidestep_gain: float = Field(default=0.7, ge=0)
+    """The right-hand rule's gain for avoidance rows (``sidestep_gain`` is the safe-distance rows'):
+    a ring of drones all meeting in the middle is a symmetric equilibrium of ORCA (every drone
+    stopped), and this breaks it the same way for all."""
+    avoidance_margin_m: float = Field(default=0.15, ge=0)
+    """Added to d_safe in the velocity obstacles' radius: room for how far the closed loop lags
+    the commanded velocity when drones pass each other closely."""
+    avoidance_horizon_s: float = Field(default=2.0, gt=0)
+    """τ of the velocity obstacle: conflicts closer than this in time are avoided."""
+    avoidance_weight: float = Field(default=5.0, gt=0)
+    """Cost per m/s by which v falls short of an avoidance half-space (tracking costs 1 per m/s
+    per axis; a safe-distance row costs ω)."""
 
     @model_validator(mode="after")
     def _check(self) -> ControllerConfig:
@@ -75,7 +97,8 @@ class ControllerConfig(BaseModel):
     @staticmethod
     def paper(**overrides: Any) -> ControllerConfig:
         """The paper's controller: static peers, no sidestep, no feed-forward."""
-        base: dict[str, Any] = dict(peer_model="static", sidestep_gain=0.0, feedforward=False,
+        base: dict[str, Any] = dict(peer_model="static", sidestep_gain=0.0, avoidance_sidestep_gain=0.0, avoidance="none",
+                                    cap_target_speed=False, feedforward=False,
                                     accel_feedforward=False)
         base.update(overrides)
         return ControllerConfig(**base)
@@ -94,7 +117,10 @@ class ControllerConfig(BaseModel):
         )
         if stage.peer_model is not None:
             base["peer_model"] = stage.peer_model
+        if stage.avoidance is not None:
+            base["avoidance"] = stage.avoidance
         if stage.sidestep is False:
             base["sidestep_gain"] = 0.0
+            base["avoidance_sidestep_gain"] = 0.0
         base.update(overrides)
         return ControllerConfig(**base)

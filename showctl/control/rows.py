@@ -330,14 +330,18 @@ def shared_velocity_bound(
 
 def add_sidestep(
     v_pid: np.ndarray, owner: np.ndarray, a: np.ndarray, b: np.ndarray, normals: np.ndarray,
-    gain: float, max_mps: float, scale: float = 1.0, v_ref: np.ndarray | None = None,
+    gain: float, max_mps: float, scale: float | np.ndarray = 1.0, v_ref: np.ndarray | None = None,
+    free_side: np.ndarray | None = None,
 ) -> None:
     """Right-hand rule: move each drone's tracking target to the right of the peers that throttle it.
 
     For a row a·v + ε ≥ b, v_pid violates it by e = (b − a·v_pid)/scale (m/s). The target moves by
     gain·e along t̂ = ẑ × n̂ (horizontal, the drone's right when it faces the peer), summed over
     rows and capped at ``max_mps``. Modifies ``v_pid`` (N, 4) in place. ``v_ref`` (N, 3) is where
-    the throttle is measured (default: v_pid itself).
+    the throttle is measured (default: v_pid itself). ``free_side`` (m,) marks rows whose obstacle
+    does not take part (a stale or silent peer, a fence): there no partner needs to agree on the
+    side, so the drone passes on the side its target already leans to (v_pid·t̂), the right only
+    when it does not lean — a right-hand rule against a wall would fight the target for ever.
     """
     if owner.size == 0:
         return
@@ -348,8 +352,76 @@ def add_sidestep(
     tangent = np.column_stack([-normals[:, 1], normals[:, 0]])  # ẑ × n̂, horizontal part
     norm = np.linalg.norm(tangent, axis=1)
     tangent = tangent / np.where(norm > 1e-9, norm, 1.0)[:, None] * (norm > 1e-9)[:, None]
+    if free_side is not None and np.any(free_side):
+        lean = np.einsum("mj,mj->m", v_pid[owner, :2], tangent)
+        flip = free_side & (lean < -1e-3)
+        tangent[flip] *= -1.0
     push = np.zeros((v_pid.shape[0], 2))
     np.add.at(push, owner, gain * excess[:, None] * tangent)
     mag = np.linalg.norm(push, axis=1)
     push *= np.minimum(1.0, max_mps / np.maximum(mag, 1e-12))[:, None]
     v_pid[:, :2] += push
+
+
+def orca_planes(
+    rel_pos_m: np.ndarray, rel_vel_mps: np.ndarray, radius_m: float | np.ndarray, horizon_s: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ORCA's half-spaces in 3-D (van den Berg et al. 2011), for time-horizon avoidance rows.
+
+    The velocity obstacle VO^τ is the set of relative velocities x = v_i − v_j that bring the
+    centres within ``radius_m`` of each other within τ: ∪_{0<t≤τ} Ball(P/t, R/t) with
+    P = p_j − p_i — a cone of half-angle α (sin α = R/|P|) around P, cut off near the origin by
+    the sphere Ball(P/τ, R/τ). For the current relative velocity x₀ this returns the outward
+    normal n̂ of VO^τ at the boundary point nearest x₀ and u = (that point − x₀) = depth · n̂
+    (depth > 0: x₀ is inside, a collision within τ is coming; < 0: the margin to the obstacle).
+    ORCA's half-space for drone i taking a share ρ of the change is n̂·v ≥ n̂·(v_i + ρu).
+
+    A head-on x₀ on the cone's axis has no nearest side; the drone's right, ẑ × P̂, is taken (the
+    peer, seeing −P, takes the same side of the pair, so the two agree). Pairs already closer than
+    R (no cone) get n̂ = −P̂ and depth x₀·P̂, the closing speed: u cancels the approach, nothing
+    more (the safe-distance rows govern how far apart such a pair must get).
+
+    Args:
+        rel_pos_m: (m, 3) P = p_j − p_i.
+        rel_vel_mps: (m, 3) x₀ = v_i − v_j.
+        radius_m: combined radius R, scalar or (m,).
+        horizon_s: τ > 0.
+    Returns:
+        normals (m, 3), u (m, 3) in m/s, depth (m,) in m/s.
+    """
+    p = np.asarray(rel_pos_m, float)
+    x = np.asarray(rel_vel_mps, float)
+    r = np.broadcast_to(np.asarray(radius_m, float), (p.shape[0],))
+    dist = np.linalg.norm(p, axis=1)
+    ok = dist > r
+    safe_dist = np.where(dist > 1e-12, dist, 1.0)
+    axis = p / safe_dist[:, None]
+    axis[dist <= 1e-12] = (1.0, 0.0, 0.0)
+    sin_a = np.where(ok, r / safe_dist, 1.0)
+    cos_a = np.sqrt(np.maximum(0.0, 1.0 - sin_a**2))
+
+    # cut-off sphere: centre P/τ, radius R/τ
+    w = x - p / horizon_s
+    w_len = np.linalg.norm(w, axis=1)
+    w_dir = w / np.where(w_len > 1e-12, w_len, 1.0)[:, None]
+    w_dir[w_len <= 1e-12] = -axis[w_len <= 1e-12]
+    on_cap = np.einsum("mj,mj->m", w_dir, axis) < -sin_a
+    depth_cap = r / horizon_s - w_len
+
+    # cone legs, in the half-plane spanned by the axis and x₀
+    s = np.einsum("mj,mj->m", x, axis)
+    perp = x - s[:, None] * axis
+    r_perp = np.linalg.norm(perp, axis=1)
+    right = np.column_stack([axis[:, 1], -axis[:, 0], np.zeros_like(s)])  # ẑ × P̂ … as seen from i
+    right_len = np.linalg.norm(right, axis=1)
+    right = np.where(right_len[:, None] > 1e-9, right / np.where(right_len > 1e-9, right_len, 1.0)[:, None],
+                     np.array([0.0, 1.0, 0.0]))
+    e_perp = np.where(r_perp[:, None] > 1e-9, perp / np.where(r_perp > 1e-9, r_perp, 1.0)[:, None], right)
+    n_leg = -sin_a[:, None] * axis + cos_a[:, None] * e_perp
+    depth_leg = s * sin_a - r_perp * cos_a
+
+    normals = np.where(on_cap[:, None], w_dir, n_leg)
+    depth = np.where(on_cap, depth_cap, depth_leg)
+    normals = np.where(ok[:, None], normals, -axis)
+    depth = np.where(ok, depth, s)
+    return normals, depth[:, None] * normals, depth

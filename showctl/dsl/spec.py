@@ -69,6 +69,8 @@ class StageSpec(Strict):
     only), ``relative`` (showctl's default) or ``reciprocal`` (each takes half, as ORCA)."""
     sidestep: bool | None = None
     """The right-hand sidestep that resolves head-on meetings (default on; off = the paper)."""
+    avoidance: Literal["none", "orca"] | None = None
+    """Time-horizon avoidance rows (``orca``, showctl's default) or none (the paper)."""
     ground_z: Coord = 0.0
     floor_release_height: NonNegM = 1.0
 
@@ -92,6 +94,7 @@ class StageSpec(Strict):
                 floor_release_height_m=self.floor_release_height,
                 peer_model=self.peer_model,
                 sidestep=self.sidestep,
+                avoidance=self.avoidance,
             )
         except ValidationError as exc:
             raise ValueError(exc.errors()[0]["msg"].removeprefix("Value error, ")) from None

@@ -30,7 +30,7 @@ VERDICT_NO_DATA = "no data"
 DEFAULT_DEADLINE_S = 0.025
 """One control period at 40 Hz (the paper's rate, Sec. V-E: an LP must solve in < 25 ms)."""
 
-ACTIVE_FLAGS: tuple[Active, ...] = (Active.PEER, Active.FENCE, Active.TILT, Active.LIMIT, Active.GATE)
+ACTIVE_FLAGS: tuple[Active, ...] = (Active.PEER, Active.FENCE, Active.TILT, Active.LIMIT, Active.GATE, Active.AVOID)
 
 SAFETY_EVENT_KINDS = frozenset({
     EventKind.SEPARATION_VIOLATION, EventKind.D_SAFE_VIOLATION, EventKind.FENCE_VIOLATION,

@@ -50,7 +50,14 @@ class Scenario:
             self.measure = np.arange(self.show.n_drones)
 
 
-def _stage(points: np.ndarray, pad_m: float = 12.0, a_max=(0.2, 0.2, 0.2)) -> Stage:
+A_MAX_MPS2 = (1.0, 1.0, 1.0)
+"""The braking the velocity-level rows assume in these scenarios: 30 % of the bebop2's tilt-limited
+3.4 m/s². The paper's 0.2 m/s² makes the swaps impossible in their nominal time by the rows' own
+guarantee (two drones closing at 3 m/s would have to start braking 22 m apart, on a 12 m circle);
+docs/safety.md gives the figures at 0.2 too."""
+
+
+def _stage(points: np.ndarray, pad_m: float = 12.0, a_max=A_MAX_MPS2) -> Stage:
     # the fence stays beyond the stopping distance at 2 m/s with a_max 0.2 (10 m), so the
     # scenarios measure drone-drone conflicts, not the fence
     lo = points.min(axis=0) - pad_m

@@ -22,7 +22,7 @@ from rich.text import Text
 from showctl.records import Active, DroneMode, LPStatus
 from showctl.runtime.fly import LiveTelemetry, LiveView
 
-_ACTIVE_LETTERS = ((Active.PEER, "P"), (Active.FENCE, "F"), (Active.TILT, "T"), (Active.LIMIT, "L"), (Active.GATE, "G"))
+_ACTIVE_LETTERS = ((Active.PEER, "P"), (Active.FENCE, "F"), (Active.TILT, "T"), (Active.LIMIT, "L"), (Active.GATE, "G"), (Active.AVOID, "A"))
 _MODE_STYLE = {"SHOW": "green", "HOLD": "yellow", "LANDING": "cyan", "LANDED": "dim", "LOST": "bold red",
                "STOPPED": "bold red", "GROUND": "dim"}
 

@@ -10,7 +10,8 @@ def single(pose, vel, dpose, dvel, peers=None, age_s=0.0):
 
 @pytest.fixture
 def config():
-    return ControllerConfig(d_safe_m=2.0, a_max_mps2=(0.2, 0.2, 0.2))
+    # the paper's rows only: hand numbers are for eq. 10–13 (avoidance rows have their own tests)
+    return ControllerConfig(d_safe_m=2.0, a_max_mps2=(0.2, 0.2, 0.2), avoidance="none")
 
 
 def batch_inputs(rng: np.random.Generator, n: int, spread_m: float = 6.0, stale_share: float = 0.0):

@@ -81,7 +81,8 @@ def test_head_on_at_1mps_keeps_1_75m_and_settles_without_oscillating():
     # two drones 10 m apart fly at each other at 1 m/s each, d_safe 2 m, velocity level, a_max 0.2
     show = make_show([_line(-5, 5, 1.0, 1.5, 20.0), _line(5, -5, 1.0, 1.5, 20.0)], stage=STAGE)
     # the paper's peer model (positions only, no sidestep): the drones stop at d_safe and stay
-    _, summary, recs = run(show, [[-5, 0, 1.5], [5, 0, 1.5]], peer_model="static", sidestep_gain=0.0)
+    _, summary, recs = run(show, [[-5, 0, 1.5], [5, 0, 1.5]], peer_model="static", sidestep_gain=0.0,
+                           avoidance="none")
     t = np.array([r.t_s for r in recs])
     d = np.linalg.norm(series(recs, "true_pose", 0)[:, :3] - series(recs, "true_pose", 1)[:, :3], axis=1)
     assert d.min() >= 1.75

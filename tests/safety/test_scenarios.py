@@ -5,7 +5,7 @@ import pytest
 
 from showctl.bench.safety import run_lp
 from showctl.control import ControllerConfig
-from showctl.scenarios.library import antipodal_swap, line_flying_together
+from showctl.scenarios.library import antipodal_swap, failed_drone_in_path, line_flying_together
 
 
 def _cfg(sc, **upd):
@@ -17,9 +17,14 @@ def swap8():
     return antipodal_swap(8, 6.0, 8.0, name="swap8")
 
 
+PAPER = dict(peer_model="static", sidestep_gain=0.0, avoidance="none", avoidance_sidestep_gain=0.0,
+             cap_target_speed=False)
+
+
 def test_paper_controller_freezes_in_the_swap(swap8):
-    # the known limit of the paper's model: head-on drones stop (nothing pushes sideways)
-    r = run_lp(swap8, _cfg(swap8, peer_model="static", sidestep_gain=0.0), "paper")
+    # the known limit of the paper's model at its a_max 0.2: head-on drones stop (nothing pushes
+    # sideways, and the rows' braking budget keeps them far apart)
+    r = run_lp(swap8, _cfg(swap8, a_max_mps2=(0.2, 0.2, 0.2), **PAPER), "paper")
     assert r.arrived_share <= 0.25
     assert r.hard_violations == 0
 
@@ -33,7 +38,7 @@ def test_default_controller_resolves_the_swap(swap8):
 
 def test_line_flies_along_itself_at_2mps():
     sc = line_flying_together()
-    paper = run_lp(sc, _cfg(sc, peer_model="static", sidestep_gain=0.0), "paper")
+    paper = run_lp(sc, _cfg(sc, a_max_mps2=(0.2, 0.2, 0.2), **PAPER), "paper")
     ours = run_lp(sc, _cfg(sc), "showctl")
     assert paper.tracking_rms_m > 2.0  # throttled by the static-peer view
     assert ours.tracking_rms_m < 0.2
@@ -42,10 +47,29 @@ def test_line_flies_along_itself_at_2mps():
     assert ours.peak_speed_mps < 3.0
 
 
+def test_default_controller_resolves_the_24_drone_swap():
+    # 24 drones on a 6 m circle all meet in the middle: the avoidance rows and the right-hand rule
+    # turn the crush into a roundabout (without them 4 % arrived in time)
+    sc = antipodal_swap(24, 6.0, 8.0, name="swap24")
+    r = run_lp(sc, _cfg(sc), "showctl")
+    assert r.arrived_share == 1.0
+    assert r.min_separation_m >= 0.95
+    assert r.hard_violations == 0
+
+
+def test_drones_go_round_a_failed_drone():
+    # the failed drone is silent: its margin grows and no partner has to agree on the side, so each
+    # drone passes it on the side its goal is (the right-hand rule alone kept one stuck behind it)
+    sc = failed_drone_in_path()
+    r = run_lp(sc, _cfg(sc), "showctl")
+    assert r.arrived_share == 1.0
+    assert r.hard_violations == 0 and r.min_separation_m >= 0.95
+
+
 def test_sidestep_only_moves_the_target():
     from showctl.control import ControlInputs, LPController, SharedStates
 
-    cfg = ControllerConfig(d_safe_m=1.0)
+    cfg = ControllerConfig(d_safe_m=1.0, avoidance="none")
     # head-on: peer 1.5 m ahead (+x), both flying at each other
     shared = SharedStates(np.array([1]), np.array([[1.5, 0, 2]]), np.zeros(1), np.array([[-1.0, 0, 0]]))
     inp = ControlInputs(0.0, np.array([0]), np.array([[0, 0, 2, 0.0]]), np.array([[1.0, 0, 0, 0]]), np.zeros(1),
