@@ -281,11 +281,16 @@ def bench_fly(
     faults: str = typer.Option("lab", "--faults"),
     log: Path = typer.Option(Path("runs/bench-fly.mcap"), "--log", help="Flight log (background writer), as in fly."),
     backend: str = typer.Option("vertex", "--backend", help="LP backend (as fly)."),
+    inline_physics: bool = typer.Option(False, "--inline-physics",
+                                        help="Integrate the virtual drones' physics inside the tick (as rehearsals do) "
+                                             "instead of in their own thread while the loop sleeps (as fly does)."),
 ) -> None:
     """The fly control loop in one process at RATE Hz in real time on virtual drones: tick work p99.
 
     Everything ``fly`` does per tick runs (fleet, LPs, background log writer, telemetry hand-over);
-    the live dashboard renders plain status lines to /dev/null in its thread.
+    the live dashboard renders plain status lines to /dev/null in its thread. As in ``fly``, the
+    virtual drones integrate their own physics (400 Hz) in their own thread while the loop sleeps
+    between ticks, so the tick's work is the loop's own (``--inline-physics`` counts it too).
     """
     from showctl.choreo import load_show
     from showctl.control import ControllerConfig, LPController
@@ -298,7 +303,8 @@ def bench_fly(
     fleet = virtual_fleet(show, faults, 0)
     log.parent.mkdir(parents=True, exist_ok=True)
     writer = FlightLogWriter(log, show, {"kind": "bench-fly"}, background=True)
-    session = FlySession(show, fleet, LPController(cfg, backend), show_clock(0.2), FlyOptions(rate_hz=rate), writer=writer)
+    session = FlySession(show, fleet, LPController(cfg, backend), show_clock(0.2),
+                         FlyOptions(rate_hz=rate, background_physics=not inline_physics), writer=writer)
     stop_at = duration
 
     times: list[float] = []

@@ -23,7 +23,9 @@ is reported but does not stop the drone. While a drone's link is lost its last v
 
 from __future__ import annotations
 
+import functools
 import math
+import threading
 from typing import Literal
 
 import numpy as np
@@ -39,6 +41,18 @@ from showctl.sim.sensors import DelayedChannel
 from showctl.sim.truth import TruthModel, draw_truth
 
 _EPS_S = 1e-9
+
+
+def _synced(method):
+    """Public methods first wait for a background advance (advance_in_background) to finish."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        if getattr(self, "_bg_pending", False):
+            self._bg_join()
+        return method(self, *args, **kwargs)
+
+    return wrapper
 _FAILSAFE_BRAKE_S = 0.5  # time constant of a vehicle's own brake-to-hover failsafe (chosen)
 
 
@@ -124,6 +138,12 @@ class SimFleet(Fleet):
         for f in sp.stops:
             self.stop_responding(f.drone, f.t_s, f.mode, f.link_lost)
 
+        self._bg_pending = False
+        self._bg_thread: threading.Thread | None = None
+        self._bg_go = threading.Event()
+        self._bg_done = threading.Event()
+        self._bg_target: float | None = None
+        self._bg_error: BaseException | None = None
         self._k = 0
         self._last_read_s = -np.inf
         self._airborne_s = np.zeros(n)
@@ -140,24 +160,73 @@ class SimFleet(Fleet):
     @property
     def t_s(self) -> float:
         """Current physics time, s."""
+        if self._bg_pending:
+            self._bg_join()
         return self._k * self.dt_s
 
     @property
     def state(self) -> PhysicsState:
         """The true physical state (live object; do not modify)."""
+        if self._bg_pending:
+            self._bg_join()
         return self.physics.state
 
-    def advance_to(self, t_s: float) -> None:
-        """Integrate the physics up to ``t_s`` (to the last physics step at or before it)."""
+    def advance_in_background(self, t_s: float) -> None:
+        """Start integrating up to ``t_s`` in the fleet's own thread and return at once.
+
+        Virtual drones fly on their own time: ``fly`` calls this when its loop goes to sleep until
+        the next tick, so the physics of the virtual drones is not part of the tick's work. Every
+        other call waits for the integration to finish first, so the results are exactly those of
+        ``advance_to(t_s)`` called at the next tick."""
         self._check_open()
+        if self._bg_pending:
+            self._bg_join()
+        if self._bg_thread is None:
+            self._bg_thread = threading.Thread(target=self._bg_loop, name="showctl-virtual-drones", daemon=True)
+            self._bg_thread.start()
+        self._bg_target = float(t_s)
+        self._bg_done.clear()
+        self._bg_pending = True
+        self._bg_go.set()
+
+    def _bg_loop(self) -> None:
+        while True:
+            self._bg_go.wait()
+            self._bg_go.clear()
+            target = self._bg_target
+            if target is None:
+                return
+            try:
+                self._advance(target)
+            except BaseException as exc:  # handed to the caller at the next synced call
+                self._bg_error = exc
+            finally:
+                self._bg_done.set()
+
+    def _bg_join(self) -> None:
+        self._bg_done.wait()
+        self._bg_pending = False
+        if self._bg_error is not None:
+            exc, self._bg_error = self._bg_error, None
+            raise exc
+
+    def _advance(self, t_s: float) -> None:
         target = int(math.floor(t_s / self.dt_s + 1e-6))
         while self._k < target:
             self._step_once()
 
+    @_synced
+    def advance_to(self, t_s: float) -> None:
+        """Integrate the physics up to ``t_s`` (to the last physics step at or before it)."""
+        self._check_open()
+        self._advance(t_s)
+
+    @_synced
     def step(self, dt_s: float) -> None:
         """Advance by ``dt_s`` from the current physics time."""
         self.advance_to(self.t_s + dt_s)
 
+    @_synced
     def read_state(self, t_s: float) -> FleetState:
         """What has arrived by ``t_s`` (advances the physics to ``t_s`` first).
 
@@ -186,6 +255,7 @@ class SimFleet(Fleet):
             on_ground=s.on_ground.copy(),
         )
 
+    @_synced
     def send(self, t_s: float, commands: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Hold ``commands`` (N, 4) for the drones in ``mask`` from ``t_s`` on (vectorized).
 
@@ -199,6 +269,7 @@ class SimFleet(Fleet):
         m &= np.isfinite(cmd).all(axis=1)  # a vehicle rejects a malformed setpoint, keeps the last
         self._held = np.where(m[:, None], cmd, self._held)
 
+    @_synced
     def send_one(self, t_s: float, drone: int, command: np.ndarray) -> None:
         mask = np.zeros(self.n_drones, dtype=bool)
         mask[drone] = True
@@ -207,9 +278,20 @@ class SimFleet(Fleet):
         self.send(t_s, cmd, mask)
 
     def close(self) -> None:
+        if self._bg_pending:
+            try:
+                self._bg_join()
+            except Exception:
+                pass
+        if self._bg_thread is not None:
+            self._bg_target = None
+            self._bg_go.set()
+            self._bg_thread.join(timeout=2.0)
+            self._bg_thread = None
         self._closed = True
 
     # --- fault helpers ------------------------------------------------------------------------
+    @_synced
     def stop_responding(
         self,
         drone: int,
@@ -229,11 +311,13 @@ class SimFleet(Fleet):
         self._stop_hover[drone] |= mode == "hover"
         self._stop_link[drone] |= bool(link_lost)
 
+    @_synced
     def schedule_dropout(self, drone: int, start_s: float, end_s: float) -> None:
         """No localization pose for ``drone`` measured in [start_s, end_s)."""
         self._check_index(drone)
         self._dropouts.add(drone, start_s, end_s)
 
+    @_synced
     def schedule_gust(
         self,
         drone: int | None,

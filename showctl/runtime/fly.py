@@ -105,6 +105,10 @@ class FlyOptions:
     landing_stuck_s: float = 5.0
     """A landing drone that has not come 5 cm lower in this long (hemmed in by its peers'
     constraints, e.g. a lost peer's growing margin) is handed to its autopilot's land-in-place."""
+    background_physics: bool = True
+    """Virtual drones (the simulator fleet) integrate their physics in their own thread while the
+    loop sleeps until the next tick, as real drones fly on their own; the results are the same
+    (every fleet call waits for it), and the tick's work is then the runner's alone."""
 
     def run_options(self) -> RunOptions:
         return RunOptions(dt_s=1.0 / self.rate_hz, settle_s=math.inf, rejoin_speed_mps=self.rejoin_speed_mps,
@@ -134,14 +138,18 @@ class TimedClock:
 
     Attributes:
         work_s: per-tick work durations (s), appended by the loop thread.
+        on_idle: called with the next tick's time when the loop goes to sleep (virtual drones
+            integrate their physics then, in their own thread).
     """
 
-    def __init__(self, clock, perf: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(self, clock, perf: Callable[[], float] = time.perf_counter,
+                 on_idle: Callable[[float], None] | None = None) -> None:
         self.clock = clock
         self.realtime = getattr(clock, "realtime", True)
         self._perf = perf
         self._back: float | None = None
         self.work_s: list[float] = []
+        self.on_idle = on_idle
 
     def now_s(self) -> float:
         return self.clock.now_s()
@@ -149,6 +157,8 @@ class TimedClock:
     def wait_until(self, t_s: float) -> float:
         if self._back is not None:
             self.work_s.append(self._perf() - self._back)
+        if self.on_idle is not None:
+            self.on_idle(t_s)
         late = self.clock.wait_until(t_s)
         self._back = self._perf()
         return late
@@ -247,7 +257,8 @@ class FlySession:
         self.show = show
         self.fleet = fleet
         self.options = options or FlyOptions()
-        self.clock = TimedClock(clock)
+        idle = getattr(fleet, "advance_in_background", None) if self.options.background_physics else None
+        self.clock = TimedClock(clock, on_idle=idle)
         self.runner = ShowRunner(show, fleet, controller, self.options.run_options(), self.clock, bus=bus)
         self.writer = writer
         self.key_source = key_source
