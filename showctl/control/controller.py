@@ -103,6 +103,14 @@ class StepResult:
         )
 
 
+def _drones(inputs: ControlInputs, index: np.ndarray) -> ControlInputs:
+    """The inputs of the drones in ``index`` (the shared states unchanged)."""
+    acc = inputs.desired_acceleration
+    return ControlInputs(inputs.t_s, inputs.ids[index], inputs.pose[index], inputs.velocity[index],
+                         inputs.pose_stamp_s[index], inputs.desired_pose[index], inputs.desired_velocity[index],
+                         inputs.shared, None if acc is None else acc[index])
+
+
 def _finite0(a: np.ndarray) -> np.ndarray:
     """Non-finite entries as 0 (for norms that only size a search)."""
     return np.where(np.isfinite(a), a, 0.0)
@@ -185,13 +193,15 @@ class LPController:
             fast = finite & ok_all & (np.linalg.norm(_finite0(v_all[:, :3]), axis=1) > batch.speed_searched + 1e-9)
             if fast.any():
                 # the optimum is faster than the search assumed: search as far as the box allows
+                # (only those drones are rebuilt: a drone's LP depends on its own inputs and the
+                # shared states alone)
                 t2 = time.perf_counter()
-                full_guess = np.where(fast, np.inf, batch.speed_searched)
-                batch, finite, fresh = build_batch(inputs, cfg, full_guess)
-                batch = self._with_warm(batch, inputs.ids)
-                build_s += time.perf_counter() - t2
                 redo = np.flatnonzero(fast)
-                sol = self.backend.solve_batch(batch.subset(redo))
+                sub, _, _ = build_batch(_drones(inputs, redo), cfg, np.full(redo.size, np.inf))
+                sub = self._with_warm(sub, inputs.ids[redo])
+                batch = batch.with_drones(redo, sub)
+                build_s += time.perf_counter() - t2
+                sol = self.backend.solve_batch(sub)
                 ok_all[redo], v_all[redo] = sol.ok, sol.v
                 st_all[redo] = np.asarray(sol.status, dtype=object)
                 solve_times[redo] += sol.solve_time_s

@@ -145,6 +145,45 @@ class LPBatch:
             warm=None if self.warm is None else self.warm[rows],
         )
 
+    def with_drones(self, index: np.ndarray, other: LPBatch) -> LPBatch:
+        """This batch with the LPs of drones ``index`` replaced by those of ``other`` (one per index)."""
+        index = np.asarray(index, dtype=np.int64)
+        n = self.n
+        counts = np.diff(self.soft_offsets)
+        src_start = self.soft_offsets[:-1].copy()
+        src_start[index] = self.soft_a.shape[0] + other.soft_offsets[:-1]
+        counts = counts.copy()
+        counts[index] = np.diff(other.soft_offsets)
+        offsets = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        rows = np.repeat(src_start - offsets[:-1], counts) + np.arange(offsets[-1], dtype=np.int64)
+
+        def per_drone(name):
+            mine, theirs = getattr(self, name), getattr(other, name)
+            if mine is None or theirs is None:
+                return None
+            out = mine.copy()
+            out[index] = theirs
+            return out
+
+        def per_row(name):
+            mine, theirs = getattr(self, name), getattr(other, name)
+            if mine is None and theirs is None:
+                return None
+            if mine is None:
+                mine = np.zeros(self.soft_b.size, dtype=theirs.dtype)
+            if theirs is None:
+                theirs = np.zeros(other.soft_b.size, dtype=mine.dtype)
+            return np.concatenate([mine, theirs])[rows]
+
+        return LPBatch(
+            v_pid=per_drone("v_pid"), omega=self.omega, box_rot=per_drone("box_rot"), lo=per_drone("lo"),
+            hi=per_drone("hi"), box_kind=per_drone("box_kind"), gated=per_drone("gated"),
+            soft_a=per_row("soft_a"), soft_b=per_row("soft_b"), soft_kind=per_row("soft_kind"),
+            soft_ref=per_row("soft_ref"), soft_offsets=offsets, n_candidates=per_drone("n_candidates"),
+            speed_cap=per_drone("speed_cap"), speed_searched=per_drone("speed_searched"), warm=per_row("warm"),
+        )
+
 
 @dataclass
 class LPSolution:

@@ -153,3 +153,42 @@ def test_subset_keeps_each_drones_rows():
         np.testing.assert_array_equal(a.soft_ref, b.soft_ref)
         np.testing.assert_array_equal(a.v_pid, b.v_pid)
     assert batch.subset(np.zeros(0, np.int64)).n == 0
+
+
+def test_redo_rebuilds_only_the_fast_drones_and_stays_exact():
+    # crowded, fast drones: some optima are faster than the first peer search assumed; those
+    # drones alone are rebuilt with the full search, and every objective is the full LP's
+    full = LPController(CFG.model_copy(update={"prune_redundant": False}), "highs")
+    ctl = LPController(CFG, "vertex")
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        inp = batch_inputs(rng, 10, spread_m=1.2)
+        inp.velocity[:, :3] *= 0.05  # slow now, pushed hard by close peers: faster than guessed
+        inp.desired_velocity[:, :3] *= 0.05
+        inp.desired_pose[:, :3] = inp.pose[:, :3]
+        ref = full.step(inp)
+        got = ctl.step(inp)
+        assert np.all(got.status == LPStatus.OPTIMAL)
+        np.testing.assert_allclose(got.objective, ref.objective, atol=OBJ_TOL, rtol=1e-7)
+        for i in range(inp.n):
+            p = got.batch.problem(i)
+            assert p.hard_violation(got.velocity[i]) <= FEAS_TOL
+            # the returned batch holds each drone's solved LP: its objective there is the optimum
+            assert abs(p.objective(got.velocity[i]) - ref.objective[i]) <= OBJ_TOL + 1e-7 * abs(ref.objective[i])
+    assert ctl.redo_count > 0
+
+
+def test_with_drones_replaces_rows_and_per_drone_fields():
+    rng = np.random.default_rng(5)
+    inp = batch_inputs(rng, 8, spread_m=2.0)
+    a, _, _ = build_batch(inp, CFG)
+    b, _, _ = build_batch(inp, CFG.model_copy(update={"d_safe_m": 2.5}))
+    idx = np.array([1, 6])
+    m = a.with_drones(idx, b.subset(idx))
+    for i in range(8):
+        want = b.problem(i) if i in idx else a.problem(i)
+        got = m.problem(i)
+        np.testing.assert_array_equal(got.soft_a, want.soft_a)
+        np.testing.assert_array_equal(got.soft_b, want.soft_b)
+        np.testing.assert_array_equal(got.soft_ref, want.soft_ref)
+        np.testing.assert_array_equal(got.lo, want.lo)
