@@ -57,8 +57,20 @@ def _random_rotation(rng):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**31 - 1), g=st.integers(1, 6), yaw_only=st.booleans(), no_rows=st.booleans())
-def test_ragged_enumeration_matches_a_general_lp_for_any_rotation(seed, g, yaw_only, no_rows):
+@given(seed=st.integers(0, 2**31 - 1), g=st.integers(1, 6), yaw_only=st.booleans(), no_rows=st.booleans(),
+       split=st.booleans())
+def test_ragged_enumeration_matches_a_general_lp_for_any_rotation(seed, g, yaw_only, no_rows, split):
+    import showctl.control.backends.vertex as vx
+
+    saved = vx.SPLIT_MIN_CANDIDATES
+    vx.SPLIT_MIN_CANDIDATES = 0 if split else 10**12  # both ways of enumerating yaw-only boxes
+    try:
+        _ragged_case(seed, g, yaw_only, no_rows)
+    finally:
+        vx.SPLIT_MIN_CANDIDATES = saved
+
+
+def _ragged_case(seed, g, yaw_only, no_rows):
     # drones with different numbers of rows in one call; general rotations use the full triple set;
     # drones without rows and a yaw-only box take the planar path; some boxes are pinned (gate)
     rng = np.random.default_rng(seed)

@@ -170,27 +170,95 @@ def solve_ragged(p, rot, lo, hi, a_rows, b_rows, counts, omega):
         normals[sidx] = a_s
         consts[sidx] = b_s
 
-    # --- candidate triples, size by size (drone g's candidates are contiguous, drones in order)
+    nx, ny, nz = normals[:, 0].copy(), normals[:, 1].copy(), normals[:, 2].copy()
+    ctx = (rot_s, lo_u - scale, hi_u + scale, yaw_only, a_s if n_rows else None, b_s if n_rows else None, rs, omega)
+    if yaw_only and _n_candidates(cnt) >= SPLIT_MIN_CANDIDATES:
+        # v_z fixed by a vertical plane (u_z = 0, lo_z or hi_z) and two other planes: a 2-D problem
+        # per pair, solved once for the three levels; the triples without a vertical plane as usual
+        fa, ua = _best(*_pair_vertices(cnt, off, nx, ny, nz, consts), *ctx)
+        fb, ub = _best(*_triple_vertices(cnt, off, nx, ny, nz, consts, triple_table_b), *ctx)
+        use_b = fb < fa
+        fmin = np.where(use_b, fb, fa)
+        u_best = np.where(use_b[:, None], ub, ua)
+    else:
+        fmin, u_best = _best(*_triple_vertices(cnt, off, nx, ny, nz, consts, lambda m: triple_table(m, yaw_only)), *ctx)
+    ok_s = np.isfinite(fmin)
+    # back to v, pulled exactly into the box (the vertex may sit FEAS_TOL outside after rounding)
+    bvb = np.clip(np.einsum("gkj,gj->gk", rot_s, u_best) + bp, lo[order], hi[order])
+    v_s = np.einsum("gkj,gk->gj", rot_s, bvb)
+    v_out = np.empty((g, 3))
+    ok = np.empty(g, dtype=bool)
+    v_out[order] = v_s
+    ok[order] = ok_s
+    return v_out, ok
+
+
+SPLIT_MIN_CANDIDATES = 10_000
+"""From this many candidate triples in a round, yaw-only drones are solved by vertical level and
+pair (fewer operations per candidate, twice the numpy calls): measured faster for large batches
+(1000 bench LPs: 25 → 14 ms), slower for 50 drones."""
+_N_TRIPLES: dict[int, int] = {}
+
+
+def _n_candidates(cnt: np.ndarray) -> int:
+    sizes = np.bincount(cnt)
+    total = 0
+    for m in np.flatnonzero(sizes).tolist():
+        t = _N_TRIPLES.get(m)
+        if t is None:
+            t = _N_TRIPLES[m] = triple_table(m, True).shape[1]
+        total += t * int(sizes[m])
+    return total
+
+
+_TABLES_B: dict[int, np.ndarray] = {}
+_PAIRS: dict[int, np.ndarray] = {}
+_LEVELS = np.array([2, 5, 8])
+"""The vertical planes' local indices: u_z = 0, u_z = lo_z, u_z = hi_z (yaw-only boxes)."""
+
+
+def triple_table_b(m: int) -> np.ndarray:
+    """(3, T) the yaw-only triples without a vertical plane (the others are :func:`pair_table`'s)."""
+    tab = _TABLES_B.get(m)
+    if tab is None:
+        t = triple_table(m, True)
+        tab = np.ascontiguousarray(t[:, ~np.isin(t, _VERTICAL).any(axis=0)])
+        _TABLES_B[m] = tab
+    return tab
+
+
+def pair_table(m: int) -> np.ndarray:
+    """(2, P) pairs of non-vertical planes (yaw-only boxes), the parallel lo/hi faces left out."""
+    tab = _PAIRS.get(m)
+    if tab is None:
+        planes = list(_HORIZONTAL) + list(range(FIXED, FIXED + m))
+        pairs = [(i, j) for i, j in combinations(planes, 2) if (i, j) not in ((3, 6), (4, 7))]
+        tab = np.array(pairs, dtype=np.int64).reshape(-1, 2).T.copy()
+        _PAIRS[m] = tab
+    return tab
+
+
+def _layout(cnt, off, table, per):
+    """Index blocks of each working-set size (drones sorted by size), and each drone's segment."""
     present = np.flatnonzero(np.bincount(cnt))
     blocks, groups, seg_len = [], [], []
-    c0 = 0
-    d0 = 0
+    c0 = d0 = 0
     for m in present.tolist():
         gm = int(np.count_nonzero(cnt == m))
-        tab = triple_table(m, yaw_only)
+        tab = table(m)
         t = tab.shape[1]
-        blocks.append((tab[:, None, :] + off[d0:d0 + gm][None, :, None]).reshape(3, -1))
-        groups.append((m, d0, gm, c0, t))
+        blocks.append((tab[:, None, :] + off[d0:d0 + gm][None, :, None]).reshape(tab.shape[0], -1))
+        groups.append((m, d0, gm, c0, t * per))
         seg_len.append(np.full(gm, t))
-        c0 += t * gm
+        c0 += t * per * gm
         d0 += gm
     idx = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=1)
-    seg_len = np.concatenate(seg_len)
-    seg_start = np.zeros(g, dtype=np.int64)
-    np.cumsum(seg_len[:-1], out=seg_start[1:])
+    return idx, groups, np.concatenate(seg_len)
 
-    # --- the vertices (Cramer's rule on components; np.take, which is much faster than fancy indexing)
-    nx, ny, nz = normals[:, 0].copy(), normals[:, 1].copy(), normals[:, 2].copy()
+
+def _triple_vertices(cnt, off, nx, ny, nz, consts, table):
+    """Vertices of the triples (Cramer's rule on components; np.take, much faster than fancy indexing)."""
+    idx, groups, seg_len = _layout(cnt, off, table, 1)
     i1, i2, i3 = idx
     x1, y1, z1 = nx.take(i1), ny.take(i1), nz.take(i1)
     x2, y2, z2 = nx.take(i2), ny.take(i2), nz.take(i2)
@@ -205,10 +273,38 @@ def solve_ragged(p, rot, lo, hi, a_rows, b_rows, counts, omega):
     ux = k1 * a23 + k2 * (y3 * z1 - z3 * y1) + k3 * (y1 * z2 - z1 * y2)
     uy = k1 * b23 + k2 * (z3 * x1 - x3 * z1) + k3 * (z1 * x2 - x1 * z2)
     uz = k1 * c23 + k2 * (x3 * y1 - y3 * x1) + k3 * (x1 * y2 - y1 * x2)
+    return ux, uy, uz, good, groups, seg_len
 
-    # --- feasibility in the box (per-drone data broadcast with np.repeat), and the objective
-    lo_c = np.repeat((lo_u - scale).T, seg_len, axis=1)
-    hi_c = np.repeat((hi_u + scale).T, seg_len, axis=1)
+
+def _pair_vertices(cnt, off, nx, ny, nz, consts):
+    """Vertices where a vertical plane fixes u_z at one of its three levels and two non-vertical
+    planes meet: for a pair, u_xy is affine in the level (the 2-D determinant does not depend on
+    it, and equals the 3-D one of the triple), so each pair is solved once for its three levels."""
+    idx, groups, seg_len = _layout(cnt, off, pair_table, 3)
+    ip, iq = idx
+    xp, yp, zp, cp = nx.take(ip), ny.take(ip), nz.take(ip), consts.take(ip)
+    xq, yq, zq, cq = nx.take(iq), ny.take(iq), nz.take(iq), consts.take(iq)
+    det = xp * yq - yp * xq
+    good = np.abs(det) > DET_TOL
+    inv = 1.0 / np.where(good, det, 1.0)
+    levels = consts.take(np.repeat(off[:-1], seg_len)[:, None] + _LEVELS)  # (P, 3)
+    ax, bx = (cp * yq - cq * yp) * inv, (zq * yp - zp * yq) * inv
+    ay, by = (xp * cq - xq * cp) * inv, (xq * zp - xp * zq) * inv
+    ux = (ax[:, None] + levels * bx[:, None]).reshape(-1)
+    uy = (ay[:, None] + levels * by[:, None]).reshape(-1)
+    return ux, uy, levels.reshape(-1), np.repeat(good, 3), groups, seg_len * 3
+
+
+def _best(ux, uy, uz, good, groups, seg_len, rot_s, lo_t, hi_t, yaw_only, a_s, b_s, rs, omega):
+    """Per drone, the least objective over its feasible candidates and that candidate's u.
+
+    Candidates are laid out drone after drone (``seg_len`` each), sizes in ``groups``; lo_t, hi_t
+    are the box bounds in u coordinates with the feasibility tolerance."""
+    g = seg_len.size
+    seg_start = np.zeros(g, dtype=np.int64)
+    np.cumsum(seg_len[:-1], out=seg_start[1:])
+    lo_c = np.repeat(lo_t.T, seg_len, axis=1)
+    hi_c = np.repeat(hi_t.T, seg_len, axis=1)
     if yaw_only:
         cs = np.repeat(rot_s[:, 0, :2].T, seg_len, axis=1)
         w0 = cs[0] * ux + cs[1] * uy
@@ -222,7 +318,7 @@ def solve_ragged(p, rot, lo, hi, a_rows, b_rows, counts, omega):
     feasible = (good & (w0 >= lo_c[0]) & (w0 <= hi_c[0]) & (w1 >= lo_c[1]) & (w1 <= hi_c[1])
                 & (w2 >= lo_c[2]) & (w2 <= hi_c[2]))
     f = np.abs(ux) + np.abs(uy) + np.abs(uz)
-    if n_rows:
+    if a_s is not None:
         u = np.stack([ux, uy, uz])
         for m, d0, gm, s, t in groups:
             if m == 0:
@@ -238,17 +334,8 @@ def solve_ragged(p, rot, lo, hi, a_rows, b_rows, counts, omega):
     fmin = np.minimum.reduceat(f, seg_start)
     pos = np.arange(f.size)
     first = np.minimum.reduceat(np.where(f <= np.repeat(fmin, seg_len), pos, f.size), seg_start)
-    ok_s = np.isfinite(fmin)
-    first = np.where(ok_s, first, seg_start)
-    u_best = np.stack([ux.take(first), uy.take(first), uz.take(first)], axis=1)
-    # back to v, pulled exactly into the box (the vertex may sit FEAS_TOL outside after rounding)
-    bvb = np.clip(np.einsum("gkj,gj->gk", rot_s, u_best) + bp, lo[order], hi[order])
-    v_s = np.einsum("gkj,gk->gj", rot_s, bvb)
-    v_out = np.empty((g, 3))
-    ok = np.empty(g, dtype=bool)
-    v_out[order] = v_s
-    ok[order] = ok_s
-    return v_out, ok
+    first = np.where(np.isfinite(fmin), first, seg_start)
+    return fmin, np.stack([ux.take(first), uy.take(first), uz.take(first)], axis=1)
 
 
 def solve_group(p, rot, lo, hi, a, b, omega):
