@@ -150,13 +150,14 @@ def run_lp_bench(
         batch: time batched backends on batches of LPs (False: one LP at a time, like the others).
     """
     out: list[LPBenchRow] = []
+    use_batches = bool(batch)  # (``batch`` is reused below for the LP batches themselves)
     config = BENCH_CONFIG.model_copy(update={"prune_redundant": prune})
     for size in sizes:
         rng = np.random.default_rng(seed + size)
         inputs = [random_lp_inputs(size, rng) for _ in range(n_lps)]
         for name in backends:
             backend = get_backend(name)
-            if batch and backend.batched:
+            if use_batches and backend.batched:
                 build_t, solve_t, rows, failures, per = _time_batched(backend, inputs, config, progress)
                 total = build_t + solve_t
                 out.append(LPBenchRow(

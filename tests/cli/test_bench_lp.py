@@ -48,7 +48,9 @@ def test_bench_lp_batched_vertex_json():
 
 
 def test_bench_lp_no_batch_times_vertex_one_at_a_time():
-    r = runner.invoke(app, ["bench", "lp", "--n", "3", "--sizes", "5", "--json", "-b", "vertex", "--no-batch"])
+    r = runner.invoke(app, ["bench", "lp", "--n", "3", "--sizes", "5,50", "--json", "-b", "vertex", "--no-batch"])
     assert r.exit_code == 0, r.output
-    row = json.loads(r.output)["rows"][0]
-    assert not row["batched"] and row["batch_size"] == 1 and row["failures"] == 0
+    rows = json.loads(r.output)["rows"]
+    assert len(rows) == 2
+    for row in rows:
+        assert not row["batched"] and row["batch_size"] == 1 and row["failures"] == 0
