@@ -82,6 +82,42 @@ def _candidate_pairs(own_pos, own_ids, shared, radius):
     return i[keep], j[keep]
 
 
+def _nearest_pairs(own_pos, own_ids, shared, k: int):
+    """(i, j): each own drone's k nearest shared rows, self excluded (ORCA's neighbour set).
+
+    With explicit peer lists (``shared.owner``) the lists are taken as they are."""
+    n, m = own_pos.shape[0], shared.n
+    owner = getattr(shared, "owner", None)
+    if owner is not None:
+        return np.asarray(owner, dtype=np.int64), np.arange(m, dtype=np.int64)
+    if n * m <= DENSE_PAIR_LIMIT:
+        d = np.linalg.norm(own_pos[:, None, :] - shared.positions_m[None, :, :], axis=2)
+        d[own_ids[:, None] == shared.ids[None, :]] = np.inf
+        kk = min(k, m)
+        j = np.argpartition(d, kk - 1, axis=1)[:, :kk] if kk < m else np.tile(np.arange(m), (n, 1))
+        i = np.repeat(np.arange(n), j.shape[1])
+        j = j.ravel()
+        keep = np.isfinite(d[i, j])
+    else:
+        kk = min(k + 1, m)
+        dist, j = cKDTree(shared.positions_m).query(own_pos, k=kk)
+        dist, j = dist.reshape(n, -1), j.reshape(n, -1)
+        i = np.repeat(np.arange(n), j.shape[1])
+        j = j.ravel()
+        keep = np.isfinite(dist.ravel()) & (j < m)
+        j = np.where(keep, j, 0)
+        keep &= own_ids[i] != shared.ids[j]
+    i, j = i[keep], j[keep]
+    if i.size > n * k:  # self was not among a drone's k + 1: drop its farthest
+        d_ij = np.linalg.norm(own_pos[i] - shared.positions_m[j], axis=1)
+        order = np.lexsort((d_ij, i))
+        i, j = i[order], j[order]
+        rank = np.arange(i.size) - np.searchsorted(i, i)
+        keep = rank < k
+        i, j = i[keep], j[keep]
+    return i, j
+
+
 def _cap_horizontal(v: np.ndarray, vmax_mps: float) -> np.ndarray:
     """v (N, 4) with its horizontal part scaled down to at most ``vmax_mps``."""
     h = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
@@ -92,6 +128,12 @@ def _cap_horizontal(v: np.ndarray, vmax_mps: float) -> np.ndarray:
     out[over, :2] *= (vmax_mps / h[over])[:, None]
     return out
 
+
+STILL_MPS = 0.1
+"""A peer sharing a speed below this stands still (for the choice of the side to pass it on)."""
+STILL_LEAN = 0.2
+"""Against a peer that stands still the drone passes on the left when its target leans left by
+more than this share of its speed (a symmetric ring of stopped drones leans neither way)."""
 
 AVOIDANCE_REACH_MPS = 1.0
 """Avoidance rows are made for peers whose velocity obstacle lies within |v_e − v_j| + this."""
@@ -130,22 +172,27 @@ def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarr
     rel_pos = shared.positions_m[j] - inputs.pose[i, :3]
     rel_vel = own_v[i] - v_peer[j]
     tau = config.avoidance_horizon_s
-    dist = np.linalg.norm(rel_pos, axis=1)
-    closing = np.einsum("mj,mj->m", rel_vel, rel_pos) > 0
-    # a pair already inside the radius gets a row only while it closes in (it then asks the
-    # approach to stop, no more: pushing apart is the safe-distance rows' business)
-    near = (dist > radius_m) | closing
-    near &= dist <= radius_m + tau * (np.linalg.norm(rel_vel, axis=1) + AVOIDANCE_REACH_MPS)
+    dist = np.sqrt(np.einsum("mj,mj->m", rel_pos, rel_pos))
+    near = dist <= radius_m + tau * (np.sqrt(np.einsum("mj,mj->m", rel_vel, rel_vel)) + AVOIDANCE_REACH_MPS)
+    dist = dist[near]
     i, j, rel_pos, rel_vel, r = i[near], j[near], rel_pos[near], rel_vel[near], radius_m[near]
     normals, u, _depth = rows.orca_planes(rel_pos, rel_vel, r, tau)
     share = np.where(fresh[j], 0.5, 1.0)
     b = np.einsum("mj,mj->m", normals, own_v[i] + share[:, None] * u)
     scale = config.avoidance_weight / config.omega
-    direction = -rel_pos / np.maximum(np.linalg.norm(rel_pos, axis=1), 1e-9)[:, None]  # peer → drone
-    # no sidestep from a pair inside the radius: there is no meeting to resolve, and a sidestep
-    # there made drones that stand at d_safe orbit each other
-    direction[np.linalg.norm(rel_pos, axis=1) <= r] = 0.0
-    return i, normals * scale, b * scale, shared.ids[j], direction, ~fresh[j]
+    direction = -rel_pos / np.maximum(dist, 1e-9)[:, None]  # peer → drone
+    # The right-hand rule answers a throttle beyond a dead band only, and inside the radius only
+    # the approach the target asks for ((v − v_j)·P̂ > 0), not the opening-up: drones whose
+    # setpoints stand near d_safe apart otherwise orbited each other (tracking pulls them in, the
+    # row throttles a little, the sidestep turns them, the turn adds tracking error).
+    inside = dist <= r
+    b_side = np.where(inside, np.einsum("mj,mj->m", normals, v_peer[j]), b) - config.avoidance_sidestep_deadband_mps
+    # the side is free against a silent peer; against one that stands still (no partner turning
+    # with the drone) when the target clearly leans to it
+    vj = v_peer[j]
+    still = np.einsum("mj,mj->m", vj, vj) < STILL_MPS**2
+    free = np.where(~fresh[j], 0.0, np.where(still, STILL_LEAN, np.inf))
+    return i, normals * scale, b * scale, shared.ids[j], direction, free, b_side * scale
 
 
 def build_batch(
@@ -201,6 +248,7 @@ def build_batch(
     speed = vcap if speed_bound_mps is None else np.minimum(vcap, speed_bound_mps)
 
     parts_owner, parts_a, parts_b, parts_kind, parts_ref, parts_dir, parts_free = [], [], [], [], [], [], []
+    parts_bside: list[np.ndarray] = []  # the b a row's sidestep is measured against
     sidestep_unsure = np.zeros(n, dtype=bool)
 
     # --- peers: safe distance (7)–(13) -------------------------------------------------------
@@ -215,20 +263,14 @@ def build_batch(
         radius = radius + 1e-6
     else:
         radius = np.full(n, np.inf)
-    if config.avoidance != "none" and shared.n:
-        # every peer whose velocity obstacle can be within reach (see _avoidance_rows)
-        v_own = np.linalg.norm(vel[:, :3], axis=1)
-        v_peer = _peer_velocities(inputs, config)[0]
-        reach = d_reach + config.avoidance_margin_m + config.avoidance_horizon_s * (v_own + float(np.linalg.norm(v_peer, axis=1).max())
-                                                        + AVOIDANCE_REACH_MPS)
-        radius = np.maximum(radius, reach + 1e-6)
     i, j = _candidate_pairs(own_pos, inputs.ids, shared, radius)
     n_candidates = np.bincount(i, minlength=n)
     if i.size:
         normals, dist = rows.peer_geometry(own_pos[i], shared.positions_m[j])
         d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
         if config.safety_model == "velocity":
-            a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s)
+            a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s,
+                                                    config.reaction_time_s)
             if config.peer_model != "static" and shared.velocities_mps is not None:
                 b = rows.shared_velocity_bound(
                     b, normals, vel[i, :3], shared.velocities_mps[j],
@@ -243,12 +285,17 @@ def build_batch(
         parts_kind.append(np.full(i.size, int(Active.PEER)))
         parts_ref.append(shared.ids[j])
         parts_dir.append(normals)
-        parts_free.append(~_peer_velocities(inputs, config)[1][j])
+        parts_free.append(np.where(_peer_velocities(inputs, config)[1][j], np.inf, 0.0))
+        parts_bside.append(b)
 
-        if config.avoidance == "orca":
-            oi, oa, ob, oref, odir, ofree = _avoidance_rows(inputs, config, i, j, vel, d_safe + config.avoidance_margin_m)
+    if config.avoidance == "orca" and shared.n:
+        oi, oj = _nearest_pairs(own_pos, inputs.ids, shared, config.avoidance_neighbors)
+        if oi.size:
+            o_r = config.d_safe_m + config.avoidance_margin_m + (0.0 if shared.margin_m is None else shared.margin_m[oj])
+            oi, oa, ob, oref, odir, ofree, obside = _avoidance_rows(inputs, config, oi, oj, vel, o_r)
             parts_dir.append(odir)
             parts_free.append(ofree)
+            parts_bside.append(obside)
             parts_owner.append(oi)
             parts_a.append(oa)
             parts_b.append(ob)
@@ -260,8 +307,11 @@ def build_batch(
         pn, po = config.fence.planes()
         d = own_pos @ pn.T - po  # (N, 6), positive inside
         use = np.ones((n, 6), dtype=bool)
-        low = np.minimum(pose[:, 2], dpose[:, 2]) - config.ground_z_m < config.floor_release_height_m
-        use[:, 4] = ~low  # the ground is not a fence: the floor is left out near it
+        # The ground is not a fence: the floor is left out while the *setpoint* is near it (take-off,
+        # landing). Not while only the drone is low: a drone pushed down in a crowd lost its floor
+        # and sank to the ground (swap100, seed 2).
+        low = dpose[:, 2] - config.ground_z_m < config.floor_release_height_m
+        use[:, 4] = ~low
         owner, plane = np.nonzero(use)
         normals = pn[plane]
         dist = d[owner, plane]
@@ -275,7 +325,8 @@ def build_batch(
         parts_kind.append(np.full(owner.size, int(Active.FENCE)))
         parts_ref.append(plane.astype(np.int64))
         parts_dir.append(normals)
-        parts_free.append(np.ones(owner.size, dtype=bool))
+        parts_free.append(np.zeros(owner.size))
+        parts_bside.append(b)
         n_candidates = n_candidates + use.sum(axis=1)
 
     if parts_owner:
@@ -286,12 +337,15 @@ def build_batch(
         sref = np.concatenate(parts_ref)
         sdir = np.concatenate(parts_dir)
         sfree = np.concatenate(parts_free)
+        sbside = np.concatenate(parts_bside)
         if config.prune_redundant and owner.size:
             # Exact: a row that every v in the hard box satisfies can never bind or need slack.
             keep = rows.min_over_box(a, box_rot[owner, 0, 0], box_rot[owner, 0, 1], lo[owner, :3], hi[owner, :3]) < b
-            owner, a, b, skind, sref, sdir, sfree = (x[keep] for x in (owner, a, b, skind, sref, sdir, sfree))
+            owner, a, b, skind, sref, sdir, sfree, sbside = (
+                x[keep] for x in (owner, a, b, skind, sref, sdir, sfree, sbside))
         order = np.argsort(owner, kind="stable")
-        owner, a, b, skind, sref, sdir, sfree = (x[order] for x in (owner, a, b, skind, sref, sdir, sfree))
+        owner, a, b, skind, sref, sdir, sfree, sbside = (
+            x[order] for x in (owner, a, b, skind, sref, sdir, sfree, sbside))
         if owner.size and (config.sidestep_gain > 0 or (config.avoidance != "none" and config.avoidance_sidestep_gain > 0)):
             # The throttle is measured at v_pid brought into the hard box: there every pruned row is
             # satisfied, so the sidestep does not depend on pruning (exactness is kept).
@@ -301,13 +355,12 @@ def build_batch(
             peer = skind == int(Active.PEER)
             scale = 1.0 if config.safety_model == "velocity" else config.dt_s
             v_pid = v_pid.copy()
-            # per-row scale back to m/s: avoidance rows carry their weight (w/ω)
             avoid = skind == int(Active.AVOID)
             # per-row gain / scale back to m/s (avoidance rows carry their weight w/ω)
             row_scale = np.where(avoid, config.avoidance_weight / config.omega, scale)
             row_gain = np.where(avoid, config.avoidance_sidestep_gain, config.sidestep_gain)
             peer = peer | avoid
-            rows.add_sidestep(v_pid, owner[peer], a[peer] * row_gain[peer, None], b[peer] * row_gain[peer], sdir[peer],
+            rows.add_sidestep(v_pid, owner[peer], a[peer] * row_gain[peer, None], sbside[peer] * row_gain[peer], sdir[peer],
                               1.0, config.sidestep_max_mps, scale=row_scale[peer], v_ref=v_ref,
                               free_side=sfree[peer])
             if config.cap_target_speed:

@@ -46,7 +46,8 @@ class ControllerConfig(BaseModel):
     """The inner fence the controller works against; None = no geofence constraints."""
     ground_z_m: float = 0.0
     floor_release_height_m: float = Field(default=1.0, ge=0)
-    """The fence floor is left out while the drone or its setpoint is below ground + this."""
+    """The fence floor is left out while the setpoint is below ground + this (take-off, landing);
+    a drone pushed low while its setpoint is high keeps its floor."""
     prune_redundant: bool = True
     """Drop safe-distance rows that no feasible v can violate (exact; see rows.closing_speed_bound)."""
     peer_model: Literal["static", "relative", "reciprocal"] = "relative"
@@ -65,6 +66,10 @@ class ControllerConfig(BaseModel):
     constraints and their guarantees are unchanged. 0 = off (the paper)."""
     sidestep_max_mps: float = Field(default=2.0, ge=0)
     """Largest sidestep added to the tracking target."""
+    reaction_time_s: float = Field(default=0.0, ge=0)
+    """τ of the peer rows' braking bound (rows.velocity_level_bound): closing speeds are limited
+    so that v τ + v²/2a_de fits the gap — the distance flown before braking takes hold counts.
+    0 = the paper's sqrt(2 a_de gap)."""
     cap_target_speed: bool = True
     """v_pid's horizontal part (with any sidestep) is capped at the profile's
     max_horizontal_speed_mps: a drone far behind its trajectory (held up in a crowd, blown off)
@@ -82,9 +87,14 @@ class ControllerConfig(BaseModel):
     avoidance_margin_m: float = Field(default=0.15, ge=0)
     """Added to d_safe in the velocity obstacles' radius: room for how far the closed loop lags
     the commanded velocity when drones pass each other closely."""
+    avoidance_sidestep_deadband_mps: float = Field(default=0.2, ge=0)
+    """The avoidance rows' right-hand rule ignores throttles up to this (m/s)."""
+    avoidance_neighbors: int = Field(default=24, ge=1)
+    """Avoidance rows are made for each drone's this many nearest peers (RVO2's maxNeighbors),
+    those whose velocity obstacle is within reach."""
     avoidance_horizon_s: float = Field(default=2.0, gt=0)
     """τ of the velocity obstacle: conflicts closer than this in time are avoided."""
-    avoidance_weight: float = Field(default=5.0, gt=0)
+    avoidance_weight: float = Field(default=20.0, gt=0)
     """Cost per m/s by which v falls short of an avoidance half-space (tracking costs 1 per m/s
     per axis; a safe-distance row costs ω)."""
 

@@ -73,17 +73,28 @@ def velocity_level_bound(
     a_de_mps2: np.ndarray,
     kp_push_per_s: float,
     dt_s: float,
+    reaction_s: float = 0.0,
 ) -> np.ndarray:
     """v_next of eqs. (11)–(12): the largest allowed closing speed in the next step.
 
     v_max = sqrt(2 a_de (d − d_safe)) if d ≥ d_safe, else k_p (d − d_safe) (negative: push away);
     v_next = v_max − a_de Δt.
 
+    With a reaction time τ (beyond the paper: the closed loop's lag before braking takes hold),
+    v_max is the largest v with v τ + v²/(2 a_de) ≤ d − d_safe, i.e.
+    v_max = a_de (sqrt(τ² + 2 (d − d_safe)/a_de) − τ), which is sqrt(2 a_de (d − d_safe)) at τ = 0.
+
     Returns:
         (m,) m/s.
     """
     gap = np.asarray(distance_m, float) - d_safe_m
-    v_max = np.where(gap >= 0, np.sqrt(2.0 * a_de_mps2 * np.maximum(gap, 0.0)), kp_push_per_s * gap)
+    g = np.maximum(gap, 0.0)
+    if reaction_s > 0:
+        a = np.maximum(a_de_mps2, 1e-12)
+        brake = a * (np.sqrt(reaction_s**2 + 2.0 * g / a) - reaction_s)
+    else:
+        brake = np.sqrt(2.0 * a_de_mps2 * g)
+    v_max = np.where(gap >= 0, brake, kp_push_per_s * gap)
     return v_max - a_de_mps2 * dt_s
 
 
@@ -118,8 +129,10 @@ def safe_distance_velocity_rows(
     a_max_mps2: np.ndarray,
     kp_push_per_s: float,
     dt_s: float,
+    reaction_s: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Velocity-level safe distance, eqs. (10)–(13), as rows ``a · v_trans + ε ≥ b``.
+    """Velocity-level safe distance, eqs. (10)–(13), as rows ``a · v_trans + ε ≥ b``
+    (``reaction_s``: see :func:`velocity_level_bound`).
 
     Args:
         normals: (m, 3) unit normals pointing from each obstacle to the drone.
@@ -128,7 +141,7 @@ def safe_distance_velocity_rows(
         a (m, 3) = n̂, b (m,) = −v_next (m/s).
     """
     a_de = deceleration_along(normals, a_max_mps2)
-    v_next = velocity_level_bound(distances_m, d_safe_m, a_de, kp_push_per_s, dt_s)
+    v_next = velocity_level_bound(distances_m, d_safe_m, a_de, kp_push_per_s, dt_s, reaction_s)
     return np.array(normals, dtype=float), -v_next
 
 
@@ -338,10 +351,11 @@ def add_sidestep(
     For a row a·v + ε ≥ b, v_pid violates it by e = (b − a·v_pid)/scale (m/s). The target moves by
     gain·e along t̂ = ẑ × n̂ (horizontal, the drone's right when it faces the peer), summed over
     rows and capped at ``max_mps``. Modifies ``v_pid`` (N, 4) in place. ``v_ref`` (N, 3) is where
-    the throttle is measured (default: v_pid itself). ``free_side`` (m,) marks rows whose obstacle
-    does not take part (a stale or silent peer, a fence): there no partner needs to agree on the
-    side, so the drone passes on the side its target already leans to (v_pid·t̂), the right only
-    when it does not lean — a right-hand rule against a wall would fight the target for ever.
+    the throttle is measured (default: v_pid itself). ``free_side`` (m,) says, per row, how far the
+    target must lean to the left (v_pid·t̂ < −free_side·|v_pid,h|, and by at least 1 mm/s) for
+    the drone to pass on the left: 0 for an obstacle that does not take part (a silent peer, a
+    fence: no partner needs to agree, and a right-hand rule against a wall fights the target for
+    ever), more for a peer that stands still, inf (always the right) for a peer on the move.
     """
     if owner.size == 0:
         return
@@ -352,15 +366,23 @@ def add_sidestep(
     tangent = np.column_stack([-normals[:, 1], normals[:, 0]])  # ẑ × n̂, horizontal part
     norm = np.linalg.norm(tangent, axis=1)
     tangent = tangent / np.where(norm > 1e-9, norm, 1.0)[:, None] * (norm > 1e-9)[:, None]
-    if free_side is not None and np.any(free_side):
-        lean = np.einsum("mj,mj->m", v_pid[owner, :2], tangent)
-        flip = free_side & (lean < -1e-3)
+    if free_side is not None and np.any(np.isfinite(free_side)):
+        vh = v_pid[owner, :2]
+        lean = np.einsum("mj,mj->m", vh, tangent)
+        need = np.full(owner.size, np.inf)
+        fin = np.isfinite(free_side)
+        need[fin] = free_side[fin] * np.linalg.norm(vh[fin], axis=1)
+        flip = lean < -np.maximum(1e-3, need)
         tangent[flip] *= -1.0
     push = np.zeros((v_pid.shape[0], 2))
     np.add.at(push, owner, gain * excess[:, None] * tangent)
     mag = np.linalg.norm(push, axis=1)
     push *= np.minimum(1.0, max_mps / np.maximum(mag, 1e-12))[:, None]
     v_pid[:, :2] += push
+
+
+OVERLAP_SEPARATION_S = 1.0
+"""A pair inside the avoidance radius is asked to stop closing and to regain the radius in this time."""
 
 
 def orca_planes(
@@ -378,8 +400,8 @@ def orca_planes(
 
     A head-on x₀ on the cone's axis has no nearest side; the drone's right, ẑ × P̂, is taken (the
     peer, seeing −P, takes the same side of the pair, so the two agree). Pairs already closer than
-    R (no cone) get n̂ = −P̂ and depth x₀·P̂, the closing speed: u cancels the approach, nothing
-    more (the safe-distance rows govern how far apart such a pair must get).
+    R (no cone) get n̂ = −P̂ and depth max(x₀·P̂, 0) + (R − |P|)/1 s: u cancels any approach and
+    opens the pair back to R within a second.
 
     Args:
         rel_pos_m: (m, 3) P = p_j − p_i.
@@ -423,5 +445,5 @@ def orca_planes(
     normals = np.where(on_cap[:, None], w_dir, n_leg)
     depth = np.where(on_cap, depth_cap, depth_leg)
     normals = np.where(ok[:, None], normals, -axis)
-    depth = np.where(ok, depth, s)
+    depth = np.where(ok, depth, np.maximum(s, 0.0) + (r - dist) / OVERLAP_SEPARATION_S)
     return normals, depth[:, None] * normals, depth

@@ -126,15 +126,17 @@ def test_avoidance_off_adds_no_rows():
 
 
 def test_overlapping_pair_only_stops_closing():
-    # 0.9 m apart (R 1 m) closing at 0.4 m/s: n̂ = −P̂ and u cancels the closing speed exactly
+    # 0.9 m apart (R 1 m) closing at 0.4 m/s: n̂ = −P̂; u cancels the closing speed and opens 0.1 m/s
     n, u, depth = rows.orca_planes(np.array([[0.9, 0, 0]]), np.array([[0.4, 0.1, 0]]), 1.0, TAU)
     np.testing.assert_allclose(n, [[-1.0, 0, 0]])
-    assert depth[0] == pytest.approx(0.4)
-    np.testing.assert_allclose(np.array([0.4, 0.1, 0]) + u[0], [0.0, 0.1, 0.0])
+    assert depth[0] == pytest.approx(0.5)
+    np.testing.assert_allclose(np.array([0.4, 0.1, 0]) + u[0], [-0.1, 0.1, 0.0])
 
 
-def test_pair_standing_at_d_safe_gets_no_row():
-    # a formation at d_safe spacing, hovering: nothing to avoid, nothing pushes the drones apart
+def test_pair_inside_the_radius_is_not_sidestepped():
+    # a formation at d_safe spacing, hovering, inside the avoidance radius (d_safe + margin): the
+    # rows ask it to open up to the radius, but no sidestep moves the target (it made such pairs
+    # orbit each other)
     cfg = ControllerConfig(d_safe_m=1.0, avoidance="orca", fence=None, prune_redundant=False)
     pos = np.array([[0.0, 0, 2], [1.0, 0, 2]])
     shared = SharedStates(np.array([0, 1]), pos, np.zeros(2), velocities_mps=np.zeros((2, 3)),
@@ -142,7 +144,26 @@ def test_pair_standing_at_d_safe_gets_no_row():
     pose = np.column_stack([pos, np.zeros(2)])
     inp = ControlInputs(0.0, np.array([0, 1]), pose, np.zeros((2, 4)), np.zeros(2), pose, np.zeros((2, 4)), shared)
     batch, _, _ = build_batch(inp, cfg)
-    assert not np.any(batch.soft_kind == int(Active.AVOID))
+    av = batch.soft_kind == int(Active.AVOID)
+    assert av.sum() == 2
+    owner = np.repeat(np.arange(2), np.diff(batch.soft_offsets))
+    np.testing.assert_allclose(batch.soft_a[av & (owner == 0)][0] / np.linalg.norm(batch.soft_a[av & (owner == 0)][0]),
+                               [-1.0, 0, 0])
     # the target is what it is without avoidance (only the safe-distance rows' own sidestep)
     plain, _, _ = build_batch(inp, cfg.model_copy(update={"avoidance": "none"}))
     np.testing.assert_allclose(batch.v_pid, plain.v_pid)
+
+
+@pytest.mark.parametrize("n", [30, 300])  # dense distances, then the k-d tree
+def test_nearest_pairs_are_the_k_nearest_others(n):
+    from showctl.control.build import _nearest_pairs
+
+    rng = np.random.default_rng(n)
+    pos = rng.uniform(-10, 10, size=(n, 3))
+    shared = SharedStates(np.arange(n), pos, np.zeros(n))
+    own = np.array([0, 5, n - 1])
+    i, j = _nearest_pairs(pos[own], own, shared, 4)
+    for k, me in enumerate(own):
+        d = np.linalg.norm(pos - pos[me], axis=1)
+        d[me] = np.inf
+        assert set(j[i == k].tolist()) == set(np.argsort(d)[:4].tolist())

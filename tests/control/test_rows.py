@@ -140,3 +140,19 @@ def test_closing_speed_bound_matches_brute_force():
     v = corners @ b  # box coordinates back to world: v = Bᵀ w
     brute = (-(normals @ v.T)).max(axis=1)
     np.testing.assert_allclose(bound, brute)
+
+
+def test_velocity_level_bound_with_reaction_time_hand_number():
+    # gap 1 m, a_de 1 m/s², τ 0.4 s: v τ + v²/2a ≤ 1 → v = −0.4 + sqrt(0.16 + 2) = 1.0697 m/s
+    # (sqrt(2) = 1.414 without the reaction time); the next step's bound is a_de Δt lower
+    v = rows.velocity_level_bound(np.array([2.0]), 1.0, np.array([1.0]), 1.0, DT, reaction_s=0.4)
+    v_max = -0.4 + math.sqrt(0.16 + 2.0)
+    assert v_max == pytest.approx(1.0697, abs=5e-5)
+    np.testing.assert_allclose(v, [v_max - 1.0 / 40])
+    # flying v_max, the drone covers exactly the gap: τ v + v²/(2a) = 1
+    assert 0.4 * v_max + v_max**2 / 2 == pytest.approx(1.0)
+    # τ = 0 is the paper's bound, and inside d_safe the push-away is unchanged
+    np.testing.assert_allclose(rows.velocity_level_bound(np.array([2.0, 0.5]), 1.0, np.array([1.0, 1.0]), 1.0, DT, 0.0),
+                               rows.velocity_level_bound(np.array([2.0, 0.5]), 1.0, np.array([1.0, 1.0]), 1.0, DT))
+    np.testing.assert_allclose(rows.velocity_level_bound(np.array([0.5]), 1.0, np.array([1.0]), 1.0, DT, 0.4),
+                               [1.0 * -0.5 - 1.0 / 40])
