@@ -54,18 +54,33 @@ def _hard_box(inputs: ControlInputs, config: ControllerConfig, pose, vel):
     return box_rot, lo, hi, kind
 
 
-def _candidate_pairs(own_pos, own_ids, shared, radius):
-    """(i, j) index pairs of own drones and shared rows within each drone's radius, self excluded."""
+def _candidate_pairs(own_pos, own_ids, shared, radius, prefilter=None):
+    """(i, j, n_candidates): index pairs of own drones and shared rows within each drone's radius,
+    self excluded, and (N,) how many each drone has.
+
+    ``prefilter(i, j, all_rows, radius) -> (i, j, counts)`` (optional, :func:`_peer_prefilter`)
+    drops pairs whose row exact pruning would drop anyway; with explicit peer lists it runs before
+    the radius test (and counts the pairs within the radius), otherwise after the spatial search."""
     n, m = own_pos.shape[0], shared.n
     if n == 0 or m == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(n, np.int64)
     owner = getattr(shared, "owner", None)
     if owner is not None:
         # explicit peer lists (bench lp batches independent LPs): row j is a peer of drone owner[j] only
         i = np.asarray(owner, dtype=np.int64)
         j = np.arange(m, dtype=np.int64)
+        if prefilter is not None:
+            not_self = np.take(own_ids, i) != shared.ids
+            all_rows = bool(not_self.all())
+            if not all_rows:
+                i, j = i[not_self], j[not_self]
+            i, j, counts = prefilter(i, j, all_rows, radius)
+            if np.isfinite(radius).any():
+                keep = np.linalg.norm(own_pos[i] - shared.positions_m[j], axis=1) <= radius[i]
+                i, j = i[keep], j[keep]
+            return i, j, counts
         if np.isfinite(radius).any():
-            keep = np.linalg.norm(own_pos[i] - shared.positions_m, axis=1) <= radius[i]
+            keep = np.linalg.norm(own_pos[i] - shared.positions_m[j], axis=1) <= radius[i]
             i, j = i[keep], j[keep]
     elif n * m <= DENSE_PAIR_LIMIT:
         d = np.linalg.norm(own_pos[:, None, :] - shared.positions_m[None, :, :], axis=2)
@@ -79,7 +94,11 @@ def _candidate_pairs(own_pos, own_ids, shared, radius):
         keep = sdm["v"] <= radius[i]
         i, j = i[keep], j[keep]
     keep = own_ids[i] != shared.ids[j]
-    return i[keep], j[keep]
+    i, j = i[keep], j[keep]
+    counts = np.bincount(i, minlength=n)
+    if prefilter is not None:
+        i, j, _ = prefilter(i, j, False, None)
+    return i, j, counts
 
 
 def _nearest_pairs(own_pos, own_ids, shared, k: int):
@@ -195,6 +214,159 @@ def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarr
     return i, normals * scale, b * scale, shared.ids[j], direction, free, b_side * scale
 
 
+PREFILTER = True
+"""Drop candidate peers whose safe-distance row exact pruning would drop before the rows are built
+(:func:`_peer_prefilter`); False builds every candidate's row first (the reference path, for tests)."""
+PREFILTER_TOL_MPS = 1e-6
+"""The prefilter drops a row only when it holds over the whole hard box by at least this much (m/s;
+position level: this × Δt): far above the rounding of either computation, so every row it drops is
+one ``min_over_box(a) < b`` drops too. Rows within the tolerance go on to the exact test."""
+
+
+def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, a_max, rotated: bool):
+    """A function ``(i, j, all_rows) -> (i, j)`` that drops candidate pairs whose safe-distance row is
+    satisfied by every v of the drone's hard box, computed before normals and rows are built.
+
+    Same test as exact pruning, ``min_over_box(n̂) ≥ b``, in a cheaper form: per coordinate column
+    (no (R, 3) reductions), with min_over_box(n̂) = min_over_box(p_e − p_j)/d (it is positively
+    homogeneous) written as x·C − Σ|B x|_k h_k (C the box centre in the world frame, h its half
+    widths), and b bounded from above where the shared velocities enter it: b = −v_next + v_j·n̂ ≤
+    −v_next + |v_j| (relative model). A pair is dropped only when the test holds by
+    PREFILTER_TOL_MPS; the kept pairs get their rows and the exact test as before, so the LP is the
+    same. None (no prefilter) for the reciprocal model, whose b also depends on the own velocity.
+    """
+    velocity_model = config.safety_model == "velocity"
+    shares = velocity_model and config.peer_model != "static" and shared.velocities_mps is not None
+    if not (PREFILTER and config.prune_redundant) or (shares and config.peer_model != "relative"):
+        return None
+    p = config.profile
+    n = own_pos.shape[0]
+    centre = 0.5 * (lo[:, :3] + hi[:, :3])
+    half = 0.5 * (hi[:, :3] - lo[:, :3])
+    world_c = np.einsum("nkj,nk->nj", box_rot, centre)  # Bᵀ centre
+    per_drone = np.ascontiguousarray(np.column_stack(
+        [own_pos, world_c, box_rot[:, 0, 0], box_rot[:, 0, 1], box_rot[:, 1, 0], box_rot[:, 1, 1], half]).T)
+    pos_t = np.ascontiguousarray(shared.positions_m.T)
+    d_safe = config.d_safe_m if shared.margin_m is None else config.d_safe_m + shared.margin_m
+    extra = None
+    if shares:
+        u = shared.velocities_mps if shared.intents_mps is None else shared.intents_mps
+        norm_u = np.sqrt(np.einsum("mj,mj->m", u, u))
+        extra = np.where(np.isfinite(norm_u), norm_u, 0.0)  # a non-finite c_j leaves the static b
+    a0, a1, a2 = (float(x) for x in a_max)
+    dt, tau, kp = config.dt_s, config.reaction_time_s, p.kp_push_per_s
+    tol = PREFILTER_TOL_MPS
+
+    def prefilter(i, j, all_rows=False, radius=None):
+        if i.size == 0:
+            return i, j, np.zeros(n, np.int64)
+        counts = None
+        if not np.any(i[1:] < i[:-1]):  # sorted by drone (explicit peer lists): repeat, no gather
+            counts = np.bincount(i, minlength=n)
+            own = lambda k: np.repeat(per_drone[k], counts)  # noqa: E731
+        else:
+            own = lambda k: np.take(per_drone[k], i)  # noqa: E731
+        peer = (lambda x: x) if all_rows else (lambda x: np.take(x, j))  # noqa: E731
+        # in-place arithmetic on 1-D columns: half the time of fresh temporaries at these sizes
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dx = own(0)
+            dx -= peer(pos_t[0])
+            dy = own(1)
+            dy -= peer(pos_t[1])
+            dz = own(2)
+            dz -= peer(pos_t[2])
+            d = dx * dx
+            t = dy * dy
+            d += t
+            np.multiply(dz, dz, out=t)
+            d += t
+            np.sqrt(d, out=d)
+            # m = min over the box of (p_e − p_j)·v = x·C − Σ_k |B x|_k h_k
+            m = own(3)
+            m *= dx
+            np.multiply(own(4), dy, out=t)
+            m += t
+            np.multiply(own(5), dz, out=t)
+            m += t
+            adx, ady, adz = np.abs(dx), np.abs(dy), np.abs(dz)
+            if rotated:
+                bx = own(6)
+                bx *= dx
+                np.multiply(own(7), dy, out=t)
+                bx += t
+                np.abs(bx, out=bx)
+                by = own(8)
+                by *= dx
+                np.multiply(own(9), dy, out=t)
+                by += t
+                np.abs(by, out=by)
+            else:
+                bx, by = adx, ady
+            bx *= own(10)  # (adx, ady are not needed as they were after this)
+            m -= bx
+            by *= own(11)
+            m -= by
+            np.multiply(adz, own(12), out=t)
+            m -= t
+            ds = d_safe if np.ndim(d_safe) == 0 else peer(d_safe)
+            if velocity_model:
+                if not rotated:
+                    adx, ady = np.abs(dx), np.abs(dy)
+                gap = d - ds
+                ok = gap >= 0  # rows inside d_safe are left to the exact test
+                np.maximum(gap, 0.0, out=gap)
+                acc = adx  # a_de · d = Σ a_k |x_k|
+                acc *= a0
+                ady *= a1
+                acc += ady
+                adz *= a2
+                acc += adz
+                # drop when m/d ≥ b_up + tol, b_up = extra − v_next, v_next = v_max(a_de) − a_de Δt
+                if tau > 0:
+                    a = acc / d
+                    np.maximum(a, 1e-12, out=a)
+                    v_next = gap
+                    v_next *= 2.0
+                    v_next /= a
+                    v_next += tau**2
+                    np.sqrt(v_next, out=v_next)
+                    v_next -= tau
+                    v_next *= a
+                    a *= dt
+                    v_next -= a
+                    v_next *= d  # d · v_next
+                else:
+                    v_next = gap  # d · v_next = sqrt(2 (a_de d) gap d) − (a_de d) Δt
+                    v_next *= d
+                    v_next *= acc
+                    v_next *= 2.0
+                    np.sqrt(v_next, out=v_next)
+                    acc *= dt
+                    v_next -= acc
+                m += v_next  # m − d·b_up without extra: m + d v_next
+                rhs = d * tol
+                if extra is not None:
+                    np.multiply(d, peer(extra), out=t)
+                    rhs += t
+                drop = m >= rhs
+                drop &= ok
+            else:  # a = Δt n̂, b = d_safe − d: drop when Δt m ≥ d (d_safe − d + tol Δt)
+                gap = ds - d
+                gap += tol * dt
+                gap *= d
+                m *= dt
+                drop = m >= gap
+            drop &= d > 1e-6
+        counted = None
+        if radius is not None:  # the candidates within the radius (d as np.linalg.norm computes it)
+            inside = d <= (np.repeat(radius, counts) if counts is not None else np.take(radius, i))
+            counted = np.bincount(i, weights=inside, minlength=n).astype(np.int64)
+        keep = np.flatnonzero(~drop)
+        return np.take(i, keep), np.take(j, keep), counted
+
+    return prefilter
+
+
 def build_batch(
     inputs: ControlInputs, config: ControllerConfig, speed_bound_mps: np.ndarray | None = None
 ) -> tuple[LPBatch, np.ndarray, np.ndarray]:
@@ -263,8 +435,8 @@ def build_batch(
         radius = radius + 1e-6
     else:
         radius = np.full(n, np.inf)
-    i, j = _candidate_pairs(own_pos, inputs.ids, shared, radius)
-    n_candidates = np.bincount(i, minlength=n)
+    prefilter = _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude")
+    i, j, n_candidates = _candidate_pairs(own_pos, inputs.ids, shared, radius, prefilter)
     if i.size:
         normals, dist = rows.peer_geometry(own_pos[i], shared.positions_m[j])
         d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
