@@ -94,7 +94,7 @@ class ControllerConfig(BaseModel):
     those whose velocity obstacle is within reach."""
     avoidance_horizon_s: float = Field(default=2.0, gt=0)
     """τ of the velocity obstacle: conflicts closer than this in time are avoided."""
-    avoidance_weight: float = Field(default=20.0, gt=0)
+    avoidance_weight: float = Field(default=60.0, gt=0)
     """Cost per m/s by which v falls short of an avoidance half-space (tracking costs 1 per m/s
     per axis; a safe-distance row costs ω)."""
 

@@ -96,6 +96,11 @@ def test_geofence_and_floor_release(config):
     assert r.velocity[0, 2] < 0
     refs = r.batch.problem(0).soft_ref
     assert 4 not in set(refs.tolist())
+    # Pushed low while its setpoint is high (a crowd pushing down): the floor stays, and the
+    # drone is sent back up (inside the inner floor the row asks for a climb)
+    r = ctl.step(single([0, 0, 0.4, 0], [0, 0, -0.5, 0], [0, 0, 2.0, 0], [0, 0, 0, 0]))
+    assert 4 in set(r.batch.problem(0).soft_ref.tolist())
+    assert r.velocity[0, 2] > 0
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

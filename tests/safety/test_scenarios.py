@@ -57,6 +57,16 @@ def test_default_controller_resolves_the_24_drone_swap():
     assert r.hard_violations == 0
 
 
+def test_100_drone_swap_stays_clear():
+    # 100 drones on a 20 m circle (the largest swap): no hard violation, nearly all arrive;
+    # the bounds hold what docs/safety.md measured for seed 0 (0.92 m, 100 %) with a little room
+    sc = antipodal_swap(100, 20.0, 16.0, name="swap100")
+    r = run_lp(sc, _cfg(sc), "showctl")
+    assert r.hard_violations == 0
+    assert r.min_separation_m >= 0.9
+    assert r.arrived_share >= 0.97
+
+
 def test_drones_go_round_a_failed_drone():
     # the failed drone is silent: its margin grows and no partner has to agree on the side, so each
     # drone passes it on the side its goal is (the right-hand rule alone kept one stuck behind it)
