@@ -502,22 +502,28 @@ def build_batch(
         n_candidates = n_candidates + use.sum(axis=1)
 
     if parts_owner:
-        owner = np.concatenate(parts_owner)
-        a = np.concatenate(parts_a)
-        b = np.concatenate(parts_b)
-        skind = np.concatenate(parts_kind)
-        sref = np.concatenate(parts_ref)
-        sdir = np.concatenate(parts_dir)
-        sfree = np.concatenate(parts_free)
-        sbside = np.concatenate(parts_bside)
+        cat = (lambda parts: parts[0]) if len(parts_owner) == 1 else np.concatenate  # noqa: E731
+        owner = cat(parts_owner)
+        a = cat(parts_a)
+        b = cat(parts_b)
+        skind = cat(parts_kind)
+        sref = cat(parts_ref)
+        sdir = cat(parts_dir)
+        sfree = cat(parts_free)
+        sbside = cat(parts_bside)
+        index = None  # the rows kept, in drone order (one gather per array for pruning and order)
         if config.prune_redundant and owner.size:
             # Exact: a row that every v in the hard box satisfies can never bind or need slack.
-            keep = rows.min_over_box(a, box_rot[owner, 0, 0], box_rot[owner, 0, 1], lo[owner, :3], hi[owner, :3]) < b
+            keep = rows.min_over_box(a, np.take(box_rot[:, 0, 0], owner), np.take(box_rot[:, 0, 1], owner),
+                                     np.take(lo[:, :3], owner, axis=0), np.take(hi[:, :3], owner, axis=0)) < b
+            index = np.flatnonzero(keep)
+        kept_owner = owner if index is None else np.take(owner, index)
+        if kept_owner.size > 1 and np.any(kept_owner[1:] < kept_owner[:-1]):
+            order = np.argsort(kept_owner, kind="stable")
+            index = order if index is None else np.take(index, order)
+        if index is not None:
             owner, a, b, skind, sref, sdir, sfree, sbside = (
-                x[keep] for x in (owner, a, b, skind, sref, sdir, sfree, sbside))
-        order = np.argsort(owner, kind="stable")
-        owner, a, b, skind, sref, sdir, sfree, sbside = (
-            x[order] for x in (owner, a, b, skind, sref, sdir, sfree, sbside))
+                np.take(x, index, axis=0) for x in (owner, a, b, skind, sref, sdir, sfree, sbside))
         if owner.size and (config.sidestep_gain > 0 or (config.avoidance != "none" and config.avoidance_sidestep_gain > 0)):
             # The throttle is measured at v_pid brought into the hard box: there every pruned row is
             # satisfied, so the sidestep does not depend on pruning (exactness is kept).

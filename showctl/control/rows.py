@@ -284,8 +284,14 @@ def min_over_box(a: np.ndarray, yaw_cos: np.ndarray, yaw_sin: np.ndarray, lo: np
     Returns:
         (R,)
     """
-    ba = np.column_stack([yaw_cos * a[:, 0] + yaw_sin * a[:, 1], -yaw_sin * a[:, 0] + yaw_cos * a[:, 1], a[:, 2]])
-    return np.minimum(ba * lo, ba * hi).sum(axis=1)
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0 = yaw_cos * a0 + yaw_sin * a1
+    b1 = -yaw_sin * a0 + yaw_cos * a1
+    # per coordinate and summed in coordinate order (the same sums as a row-wise .sum(axis=1))
+    out = np.minimum(b0 * lo[:, 0], b0 * hi[:, 0])
+    out += np.minimum(b1 * lo[:, 1], b1 * hi[:, 1])
+    out += np.minimum(a2 * lo[:, 2], a2 * hi[:, 2])
+    return out
 
 
 def closing_speed_bound(normals: np.ndarray, yaw_rad: float, box_lo: np.ndarray, box_hi: np.ndarray) -> np.ndarray:
