@@ -55,15 +55,17 @@ def _hard_box(inputs: ControlInputs, config: ControllerConfig, pose, vel):
 
 
 def _candidate_pairs(own_pos, own_ids, shared, radius, prefilter=None):
-    """(i, j, n_candidates): index pairs of own drones and shared rows within each drone's radius,
-    self excluded, and (N,) how many each drone has.
+    """(i, j, n_candidates, geometry): index pairs of own drones and shared rows within each drone's
+    radius, self excluded, (N,) how many each drone has, and (p_e − p_j (R, 3), d (R,)) of the pairs
+    where the prefilter computed them (else None).
 
-    ``prefilter(i, j, all_rows, radius) -> (i, j, counts)`` (optional, :func:`_peer_prefilter`)
-    drops pairs whose row exact pruning would drop anyway; with explicit peer lists it runs before
-    the radius test (and counts the pairs within the radius), otherwise after the spatial search."""
+    ``prefilter(i, j, all_rows, radius) -> (i, j, counts, geometry)`` (optional,
+    :func:`_peer_prefilter`) drops pairs whose row exact pruning would drop anyway; with explicit
+    peer lists it runs instead of the radius test (it does the same test and counts the pairs within
+    the radius), otherwise after the spatial search."""
     n, m = own_pos.shape[0], shared.n
     if n == 0 or m == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(n, np.int64)
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(n, np.int64), None
     owner = getattr(shared, "owner", None)
     if owner is not None:
         # explicit peer lists (bench lp batches independent LPs): row j is a peer of drone owner[j] only
@@ -74,11 +76,7 @@ def _candidate_pairs(own_pos, own_ids, shared, radius, prefilter=None):
             all_rows = bool(not_self.all())
             if not all_rows:
                 i, j = i[not_self], j[not_self]
-            i, j, counts = prefilter(i, j, all_rows, radius)
-            if np.isfinite(radius).any():
-                keep = np.linalg.norm(own_pos[i] - shared.positions_m[j], axis=1) <= radius[i]
-                i, j = i[keep], j[keep]
-            return i, j, counts
+            return prefilter(i, j, all_rows, radius)
         if np.isfinite(radius).any():
             keep = np.linalg.norm(own_pos[i] - shared.positions_m[j], axis=1) <= radius[i]
             i, j = i[keep], j[keep]
@@ -97,8 +95,9 @@ def _candidate_pairs(own_pos, own_ids, shared, radius, prefilter=None):
     i, j = i[keep], j[keep]
     counts = np.bincount(i, minlength=n)
     if prefilter is not None:
-        i, j, _ = prefilter(i, j, False, None)
-    return i, j, counts
+        i, j, _, geom = prefilter(i, j, False, None)
+        return i, j, counts, geom
+    return i, j, counts, None
 
 
 def _nearest_pairs(own_pos, own_ids, shared, k: int):
@@ -214,9 +213,23 @@ def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarr
     return i, normals * scale, b * scale, shared.ids[j], direction, free, b_side * scale
 
 
+def _unit_normals(x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """rows.peer_geometry from p_e − p_j and its norm already computed (the same arithmetic)."""
+    coincident = d < 1e-9
+    normals = x / np.where(coincident, 1.0, d)[:, None]
+    if np.any(coincident):
+        normals[coincident] = (0.0, 0.0, 1.0)
+    return normals, d
+
+
 PREFILTER = True
 """Drop candidate peers whose safe-distance row exact pruning would drop before the rows are built
 (:func:`_peer_prefilter`); False builds every candidate's row first (the reference path, for tests)."""
+SIDESTEP_LIVE_ROWS_ONLY = True
+"""Hand add_sidestep only the rows that throttle v_ref (the others add exactly 0 to its push);
+False hands it every peer and avoidance row (the reference path, for tests)."""
+PREFILTER_CHUNK = 8192
+"""Rows per prefilter pass (its columns stay in the cache)."""
 PREFILTER_TOL_MPS = 1e-6
 """The prefilter drops a row only when it holds over the whole hard box by at least this much (m/s;
 position level: this × Δt): far above the rounding of either computation, so every row it drops is
@@ -243,11 +256,22 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
     n = own_pos.shape[0]
     centre = 0.5 * (lo[:, :3] + hi[:, :3])
     half = 0.5 * (hi[:, :3] - lo[:, :3])
+    if not (np.isfinite(centre).all() and np.isfinite(half).all() and (half >= 0).all()):
+        return None
     world_c = np.einsum("nkj,nk->nj", box_rot, centre)  # Bᵀ centre
-    per_drone = np.ascontiguousarray(np.column_stack(
-        [own_pos, world_c, box_rot[:, 0, 0], box_rot[:, 0, 1], box_rot[:, 1, 0], box_rot[:, 1, 1], half]).T)
-    pos_t = np.ascontiguousarray(shared.positions_m.T)
+    # |B x|_k h_k = |(h_k B_k)·x| (h ≥ 0): the half widths folded into the rotation's rows
+    cols = [own_pos, world_c]
+    if rotated:
+        cols += [box_rot[:, 0, :2] * half[:, :1], box_rot[:, 1, :2] * half[:, 1:2]]
+    else:
+        cols += [half[:, :2]]
+    h2 = float(half[0, 2]) if (half[:, 2] == half[0, 2]).all() else None  # the vertical box is usually the profile's
+    if h2 is None:
+        cols += [half[:, 2:]]
+    per_drone = np.ascontiguousarray(np.column_stack(cols).T)
+    pos_t = [shared.positions_m[:, k] for k in range(3)]  # strided views: read once per row
     d_safe = config.d_safe_m if shared.margin_m is None else config.d_safe_m + shared.margin_m
+    min_d_safe = float(np.min(d_safe)) if np.ndim(d_safe) else float(d_safe)
     extra = None
     if shares:
         u = shared.velocities_mps if shared.intents_mps is None else shared.intents_mps
@@ -259,14 +283,41 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
 
     def prefilter(i, j, all_rows=False, radius=None):
         if i.size == 0:
-            return i, j, np.zeros(n, np.int64)
-        counts = None
-        if not np.any(i[1:] < i[:-1]):  # sorted by drone (explicit peer lists): repeat, no gather
-            counts = np.bincount(i, minlength=n)
-            own = lambda k: np.repeat(per_drone[k], counts)  # noqa: E731
-        else:
-            own = lambda k: np.take(per_drone[k], i)  # noqa: E731
-        peer = (lambda x: x) if all_rows else (lambda x: np.take(x, j))  # noqa: E731
+            return i, j, np.zeros(n, np.int64), (np.zeros((0, 3)), np.zeros(0))
+        in_order = not np.any(i[1:] < i[:-1])  # sorted by drone (explicit peer lists): repeat, no gather
+        kept, xs, ds_, counted = [], [], [], None if radius is None else np.zeros(n, np.int64)
+        for start in range(0, i.size, PREFILTER_CHUNK):  # chunks stay in cache (measured 1.7× faster)
+            stop = min(start + PREFILTER_CHUNK, i.size)
+            ic = i[start:stop]
+            if in_order:
+                first = int(ic[0])
+                own_cols = np.repeat(per_drone[:, first:int(ic[-1]) + 1], np.bincount(ic - first), axis=1)
+            else:
+                own_cols = np.take(per_drone, ic, axis=1)
+            own = own_cols.__getitem__
+            if all_rows:
+                peer = lambda x: x[start:stop]  # noqa: E731
+            else:
+                jc = j[start:stop]
+                peer = lambda x: np.take(x, jc)  # noqa: E731
+            drop, d, dx, dy, dz = _chunk(own, peer)
+            keep = ~drop
+            if radius is not None:
+                # the radius test of _candidate_pairs on the same d (d computed as np.linalg.norm does)
+                inside = d <= np.take(radius, ic)
+                counted += np.bincount(ic, weights=inside, minlength=n).astype(np.int64)
+                keep &= inside
+            keep = np.flatnonzero(keep)
+            kept.append(keep + start)
+            xs.append(np.column_stack([np.take(dx, keep), np.take(dy, keep), np.take(dz, keep)]))
+            ds_.append(np.take(d, keep))
+        keep = kept[0] if len(kept) == 1 else np.concatenate(kept)
+        x = xs[0] if len(xs) == 1 else np.concatenate(xs)
+        d = ds_[0] if len(ds_) == 1 else np.concatenate(ds_)
+        return np.take(i, keep), np.take(j, keep), counted, (x, d)
+
+    def _chunk(own, peer):
+        """(drop, d) for one chunk; ``own(k)``: per-drone column k (a fresh array), ``peer(x)``: x per row."""
         # in-place arithmetic on 1-D columns: half the time of fresh temporaries at these sizes
         with np.errstate(divide="ignore", invalid="ignore"):
             dx = own(0)
@@ -281,7 +332,7 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
             np.multiply(dz, dz, out=t)
             d += t
             np.sqrt(d, out=d)
-            # m = min over the box of (p_e − p_j)·v = x·C − Σ_k |B x|_k h_k
+            # m = min over the box of (p_e − p_j)·v = x·C − Σ_k |h_k B_k x|
             m = own(3)
             m *= dx
             np.multiply(own(4), dy, out=t)
@@ -295,23 +346,23 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
                 np.multiply(own(7), dy, out=t)
                 bx += t
                 np.abs(bx, out=bx)
-                by = own(8)
-                by *= dx
+                m -= bx
+                np.multiply(own(8), dx, out=bx)
                 np.multiply(own(9), dy, out=t)
-                by += t
-                np.abs(by, out=by)
+                bx += t
+                np.abs(bx, out=bx)
+                m -= bx
+                k2 = 10
             else:
-                bx, by = adx, ady
-            bx *= own(10)  # (adx, ady are not needed as they were after this)
-            m -= bx
-            by *= own(11)
-            m -= by
-            np.multiply(adz, own(12), out=t)
+                np.multiply(adx, own(6), out=t)
+                m -= t
+                np.multiply(ady, own(7), out=t)
+                m -= t
+                k2 = 8
+            np.multiply(adz, h2 if h2 is not None else own(k2), out=t)
             m -= t
             ds = d_safe if np.ndim(d_safe) == 0 else peer(d_safe)
             if velocity_model:
-                if not rotated:
-                    adx, ady = np.abs(dx), np.abs(dy)
                 gap = d - ds
                 ok = gap >= 0  # rows inside d_safe are left to the exact test
                 np.maximum(gap, 0.0, out=gap)
@@ -343,7 +394,7 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
                     np.sqrt(v_next, out=v_next)
                     acc *= dt
                     v_next -= acc
-                m += v_next  # m − d·b_up without extra: m + d v_next
+                m += v_next  # m + d v_next
                 rhs = d * tol
                 if extra is not None:
                     np.multiply(d, peer(extra), out=t)
@@ -356,13 +407,9 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
                 gap *= d
                 m *= dt
                 drop = m >= gap
-            drop &= d > 1e-6
-        counted = None
-        if radius is not None:  # the candidates within the radius (d as np.linalg.norm computes it)
-            inside = d <= (np.repeat(radius, counts) if counts is not None else np.take(radius, i))
-            counted = np.bincount(i, weights=inside, minlength=n).astype(np.int64)
-        keep = np.flatnonzero(~drop)
-        return np.take(i, keep), np.take(j, keep), counted
+            if not (velocity_model and min_d_safe > 1e-6):  # (else ok implies d ≥ d_safe > 1e-6)
+                drop &= d > 1e-6
+        return drop, d, dx, dy, dz
 
     return prefilter
 
@@ -436,9 +483,12 @@ def build_batch(
     else:
         radius = np.full(n, np.inf)
     prefilter = _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude")
-    i, j, n_candidates = _candidate_pairs(own_pos, inputs.ids, shared, radius, prefilter)
+    i, j, n_candidates, geometry = _candidate_pairs(own_pos, inputs.ids, shared, radius, prefilter)
     if i.size:
-        normals, dist = rows.peer_geometry(own_pos[i], shared.positions_m[j])
+        if geometry is None:
+            normals, dist = rows.peer_geometry(own_pos[i], shared.positions_m[j])
+        else:
+            normals, dist = _unit_normals(*geometry)
         d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
         if config.safety_model == "velocity":
             a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s,
@@ -457,7 +507,10 @@ def build_batch(
         parts_kind.append(np.full(i.size, int(Active.PEER)))
         parts_ref.append(shared.ids[j])
         parts_dir.append(normals)
-        parts_free.append(np.where(_peer_velocities(inputs, config)[1][j], np.inf, 0.0))
+        if shared.velocities_mps is None:  # (_peer_velocities: no peer is fresh)
+            parts_free.append(np.zeros(i.size))
+        else:
+            parts_free.append(np.where(_peer_velocities(inputs, config)[1][j], np.inf, 0.0))
         parts_bside.append(b)
 
     if config.avoidance == "orca" and shared.n:
@@ -538,9 +591,19 @@ def build_batch(
             row_scale = np.where(avoid, config.avoidance_weight / config.omega, scale)
             row_gain = np.where(avoid, config.avoidance_sidestep_gain, config.sidestep_gain)
             peer = peer | avoid
-            rows.add_sidestep(v_pid, owner[peer], a[peer] * row_gain[peer, None], sbside[peer] * row_gain[peer], sdir[peer],
-                              1.0, config.sidestep_max_mps, scale=row_scale[peer], v_ref=v_ref,
-                              free_side=sfree[peer])
+            sel = np.flatnonzero(peer)
+            gain = np.take(row_gain, sel)
+            s_owner, s_a, s_b = np.take(owner, sel), np.take(a, sel, axis=0) * gain[:, None], np.take(sbside, sel) * gain
+            s_scale = np.take(row_scale, sel)
+            if SIDESTEP_LIVE_ROWS_ONLY:
+                # a row v_ref satisfies adds exactly 0 to the push: hand add_sidestep only the others
+                # (same excess expression as add_sidestep's; NaN kept)
+                live = np.flatnonzero(~((s_b - np.einsum("mj,mj->m", s_a, np.take(v_ref, s_owner, axis=0))) / s_scale <= 0))
+                sel = np.take(sel, live)
+                s_owner, s_a, s_b, s_scale = (np.take(x, live, axis=0) for x in (s_owner, s_a, s_b, s_scale))
+            rows.add_sidestep(v_pid, s_owner, s_a, s_b, np.take(sdir, sel, axis=0),
+                              1.0, config.sidestep_max_mps, scale=s_scale, v_ref=v_ref,
+                              free_side=np.take(sfree, sel))
             if config.cap_target_speed:
                 v_pid = _cap_horizontal(v_pid, p.max_horizontal_speed_mps)
     else:

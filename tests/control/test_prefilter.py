@@ -106,3 +106,20 @@ def test_prefilter_keeps_the_lp_with_the_kd_tree_search(peer_model):
     for speed in (None, rng.uniform(0.1, 5.0, size=260)):
         ref, fast = _both(inp, cfg, speed)
         _assert_same(ref, fast)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 60), spread=st.floats(0.3, 20.0),
+       avoidance=st.sampled_from(["none", "orca"]), shares=st.booleans(), stale=st.floats(0, 1),
+       model=st.sampled_from(["velocity", "position"]))
+def test_sidestep_from_the_throttling_rows_alone_is_the_same(seed, n, spread, avoidance, shares, stale, model):
+    rng = np.random.default_rng(seed)
+    inp = _inputs(rng, n, spread, shares, False, stale)
+    cfg = ControllerConfig(d_safe_m=1.2, avoidance=avoidance, safety_model=model)
+    try:
+        build.SIDESTEP_LIVE_ROWS_ONLY = False
+        ref, _, _ = build_batch(inp, cfg)
+    finally:
+        build.SIDESTEP_LIVE_ROWS_ONLY = True
+    fast, _, _ = build_batch(inp, cfg)
+    _assert_same(ref, fast)
