@@ -271,7 +271,8 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
     per_drone = np.ascontiguousarray(np.column_stack(cols).T)
     pos_t = [shared.positions_m[:, k] for k in range(3)]  # strided views: read once per row
     d_safe = config.d_safe_m if shared.margin_m is None else config.d_safe_m + shared.margin_m
-    min_d_safe = float(np.min(d_safe)) if np.ndim(d_safe) else float(d_safe)
+    scalar_d_safe = np.ndim(d_safe) == 0
+    min_d_safe = float(d_safe) if scalar_d_safe else float(np.min(d_safe))
     extra = None
     if shares:
         u = shared.velocities_mps if shared.intents_mps is None else shared.intents_mps
@@ -286,15 +287,20 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
             return i, j, np.zeros(n, np.int64), (np.zeros((0, 3)), np.zeros(0))
         in_order = not np.any(i[1:] < i[:-1])  # sorted by drone (explicit peer lists): repeat, no gather
         kept, xs, ds_, counted = [], [], [], None if radius is None else np.zeros(n, np.int64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return _run(i, j, all_rows, radius, in_order, kept, xs, ds_, counted)
+
+    def _run(i, j, all_rows, radius, in_order, kept, xs, ds_, counted):
         for start in range(0, i.size, PREFILTER_CHUNK):  # chunks stay in cache (measured 1.7× faster)
             stop = min(start + PREFILTER_CHUNK, i.size)
             ic = i[start:stop]
+            # per-drone columns one at a time (each below malloc's mmap threshold: no page faults)
             if in_order:
                 first = int(ic[0])
-                own_cols = np.repeat(per_drone[:, first:int(ic[-1]) + 1], np.bincount(ic - first), axis=1)
+                seg, cnt = per_drone[:, first:int(ic[-1]) + 1], np.bincount(ic - first)
+                own = lambda k: np.repeat(seg[k], cnt)  # noqa: E731
             else:
-                own_cols = np.take(per_drone, ic, axis=1)
-            own = own_cols.__getitem__
+                own = lambda k: np.take(per_drone[k], ic)  # noqa: E731
             if all_rows:
                 peer = lambda x: x[start:stop]  # noqa: E731
             else:
@@ -305,110 +311,111 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
             if radius is not None:
                 # the radius test of _candidate_pairs on the same d (d computed as np.linalg.norm does)
                 inside = d <= np.take(radius, ic)
-                counted += np.bincount(ic, weights=inside, minlength=n).astype(np.int64)
+                counted += np.bincount(np.take(ic, np.flatnonzero(inside)), minlength=n)
                 keep &= inside
             keep = np.flatnonzero(keep)
             kept.append(keep + start)
-            xs.append(np.column_stack([np.take(dx, keep), np.take(dy, keep), np.take(dz, keep)]))
+            xs.append((np.take(dx, keep), np.take(dy, keep), np.take(dz, keep)))
             ds_.append(np.take(d, keep))
-        keep = kept[0] if len(kept) == 1 else np.concatenate(kept)
-        x = xs[0] if len(xs) == 1 else np.concatenate(xs)
-        d = ds_[0] if len(ds_) == 1 else np.concatenate(ds_)
+        cat = (lambda parts: parts[0]) if len(kept) == 1 else np.concatenate  # noqa: E731
+        keep, d = cat(kept), cat(ds_)
+        x = np.empty((keep.size, 3))
+        for k in range(3):
+            x[:, k] = cat([c[k] for c in xs])
         return np.take(i, keep), np.take(j, keep), counted, (x, d)
 
     def _chunk(own, peer):
         """(drop, d) for one chunk; ``own(k)``: per-drone column k (a fresh array), ``peer(x)``: x per row."""
         # in-place arithmetic on 1-D columns: half the time of fresh temporaries at these sizes
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dx = own(0)
-            dx -= peer(pos_t[0])
-            dy = own(1)
-            dy -= peer(pos_t[1])
-            dz = own(2)
-            dz -= peer(pos_t[2])
-            d = dx * dx
-            t = dy * dy
-            d += t
-            np.multiply(dz, dz, out=t)
-            d += t
-            np.sqrt(d, out=d)
-            # m = min over the box of (p_e − p_j)·v = x·C − Σ_k |h_k B_k x|
-            m = own(3)
-            m *= dx
-            np.multiply(own(4), dy, out=t)
-            m += t
-            np.multiply(own(5), dz, out=t)
-            m += t
-            adx, ady, adz = np.abs(dx), np.abs(dy), np.abs(dz)
-            if rotated:
-                bx = own(6)
-                bx *= dx
-                np.multiply(own(7), dy, out=t)
-                bx += t
-                np.abs(bx, out=bx)
-                m -= bx
-                np.multiply(own(8), dx, out=bx)
-                np.multiply(own(9), dy, out=t)
-                bx += t
-                np.abs(bx, out=bx)
-                m -= bx
-                k2 = 10
-            else:
-                np.multiply(adx, own(6), out=t)
-                m -= t
-                np.multiply(ady, own(7), out=t)
-                m -= t
-                k2 = 8
-            np.multiply(adz, h2 if h2 is not None else own(k2), out=t)
+        dx = own(0)
+        dx -= peer(pos_t[0])
+        dy = own(1)
+        dy -= peer(pos_t[1])
+        dz = own(2)
+        dz -= peer(pos_t[2])
+        d = dx * dx
+        t = dy * dy
+        d += t
+        np.multiply(dz, dz, out=t)
+        d += t
+        np.sqrt(d, out=d)
+        # m = min over the box of (p_e − p_j)·v = x·C − Σ_k |h_k B_k x|
+        m = own(3)
+        m *= dx
+        np.multiply(own(4), dy, out=t)
+        m += t
+        np.multiply(own(5), dz, out=t)
+        m += t
+        adx, ady, adz = np.abs(dx), np.abs(dy), np.abs(dz)
+        if rotated:
+            bx = own(6)
+            bx *= dx
+            np.multiply(own(7), dy, out=t)
+            bx += t
+            np.abs(bx, out=bx)
+            m -= bx
+            np.multiply(own(8), dx, out=bx)
+            np.multiply(own(9), dy, out=t)
+            bx += t
+            np.abs(bx, out=bx)
+            m -= bx
+            k2 = 10
+        else:
+            np.multiply(adx, own(6), out=t)
             m -= t
-            ds = d_safe if np.ndim(d_safe) == 0 else peer(d_safe)
-            if velocity_model:
-                gap = d - ds
-                ok = gap >= 0  # rows inside d_safe are left to the exact test
-                np.maximum(gap, 0.0, out=gap)
-                acc = adx  # a_de · d = Σ a_k |x_k|
-                acc *= a0
-                ady *= a1
-                acc += ady
-                adz *= a2
-                acc += adz
-                # drop when m/d ≥ b_up + tol, b_up = extra − v_next, v_next = v_max(a_de) − a_de Δt
-                if tau > 0:
-                    a = acc / d
-                    np.maximum(a, 1e-12, out=a)
-                    v_next = gap
-                    v_next *= 2.0
-                    v_next /= a
-                    v_next += tau**2
-                    np.sqrt(v_next, out=v_next)
-                    v_next -= tau
-                    v_next *= a
-                    a *= dt
-                    v_next -= a
-                    v_next *= d  # d · v_next
-                else:
-                    v_next = gap  # d · v_next = sqrt(2 (a_de d) gap d) − (a_de d) Δt
-                    v_next *= d
-                    v_next *= acc
-                    v_next *= 2.0
-                    np.sqrt(v_next, out=v_next)
-                    acc *= dt
-                    v_next -= acc
-                m += v_next  # m + d v_next
-                rhs = d * tol
-                if extra is not None:
-                    np.multiply(d, peer(extra), out=t)
-                    rhs += t
-                drop = m >= rhs
-                drop &= ok
-            else:  # a = Δt n̂, b = d_safe − d: drop when Δt m ≥ d (d_safe − d + tol Δt)
-                gap = ds - d
-                gap += tol * dt
-                gap *= d
-                m *= dt
-                drop = m >= gap
-            if not (velocity_model and min_d_safe > 1e-6):  # (else ok implies d ≥ d_safe > 1e-6)
-                drop &= d > 1e-6
+            np.multiply(ady, own(7), out=t)
+            m -= t
+            k2 = 8
+        np.multiply(adz, h2 if h2 is not None else own(k2), out=t)
+        m -= t
+        ds = d_safe if scalar_d_safe else peer(d_safe)
+        if velocity_model:
+            gap = d - ds
+            ok = gap >= 0  # rows inside d_safe are left to the exact test
+            np.maximum(gap, 0.0, out=gap)
+            acc = adx  # a_de · d = Σ a_k |x_k|
+            acc *= a0
+            ady *= a1
+            acc += ady
+            adz *= a2
+            acc += adz
+            # drop when m/d ≥ b_up + tol, b_up = extra − v_next, v_next = v_max(a_de) − a_de Δt
+            if tau > 0:
+                a = acc / d
+                np.maximum(a, 1e-12, out=a)
+                v_next = gap
+                v_next *= 2.0
+                v_next /= a
+                v_next += tau**2
+                np.sqrt(v_next, out=v_next)
+                v_next -= tau
+                v_next *= a
+                a *= dt
+                v_next -= a
+                v_next *= d  # d · v_next
+            else:
+                v_next = gap  # d · v_next = sqrt(2 (a_de d) gap d) − (a_de d) Δt
+                v_next *= d
+                v_next *= acc
+                v_next *= 2.0
+                np.sqrt(v_next, out=v_next)
+                acc *= dt
+                v_next -= acc
+            m += v_next  # m + d v_next
+            rhs = d * tol
+            if extra is not None:
+                np.multiply(d, peer(extra), out=t)
+                rhs += t
+            drop = m >= rhs
+            drop &= ok
+        else:  # a = Δt n̂, b = d_safe − d: drop when Δt m ≥ d (d_safe − d + tol Δt)
+            gap = ds - d
+            gap += tol * dt
+            gap *= d
+            m *= dt
+            drop = m >= gap
+        if not (velocity_model and min_d_safe > 1e-6):  # (else ok implies d ≥ d_safe > 1e-6)
+            drop &= d > 1e-6
         return drop, d, dx, dy, dz
 
     return prefilter
