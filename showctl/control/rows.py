@@ -64,7 +64,11 @@ def deceleration_along(normals: np.ndarray, a_max_mps2: np.ndarray) -> np.ndarra
     Returns:
         (m,) m/s².
     """
-    return np.abs(normals) @ np.asarray(a_max_mps2, dtype=float)
+    a = np.asarray(a_max_mps2, dtype=float)
+    n = np.asarray(normals, dtype=float)
+    # by coordinate, not `@`: BLAS picks its kernel by the number of rows, and the last bit of a
+    # row's a_de must not depend on which other rows are built with it
+    return np.abs(n[:, 0]) * a[0] + np.abs(n[:, 1]) * a[1] + np.abs(n[:, 2]) * a[2]
 
 
 def velocity_level_bound(
