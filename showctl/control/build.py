@@ -187,16 +187,20 @@ def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarr
         row = order[k]
         mine = (shared.ids[row] == inputs.ids) & fresh[row]
         own_v[mine] = v_peer[row[mine]]
-    rel_pos = shared.positions_m[j] - inputs.pose[i, :3]
-    rel_vel = own_v[i] - v_peer[j]
+    # (gathers with np.take, each once: the same values as fancy indexing, faster)
+    rel_pos = np.take(shared.positions_m, j, axis=0) - np.take(inputs.pose[:, :3], i, axis=0)
+    rel_vel = np.take(own_v, i, axis=0) - np.take(v_peer, j, axis=0)
     tau = config.avoidance_horizon_s
     dist = np.sqrt(np.einsum("mj,mj->m", rel_pos, rel_pos))
     near = dist <= radius_m + tau * (np.sqrt(np.einsum("mj,mj->m", rel_vel, rel_vel)) + AVOIDANCE_REACH_MPS)
-    dist = dist[near]
-    i, j, rel_pos, rel_vel, r = i[near], j[near], rel_pos[near], rel_vel[near], radius_m[near]
+    near = np.flatnonzero(near)
+    dist = np.take(dist, near)
+    i, j, rel_pos, rel_vel, r = (np.take(x, near, axis=0) for x in (i, j, rel_pos, rel_vel, radius_m))
     normals, u, _depth = rows.orca_planes(rel_pos, rel_vel, r, tau)
-    share = np.where(fresh[j], 0.5, 1.0)
-    b = np.einsum("mj,mj->m", normals, own_v[i] + share[:, None] * u)
+    fresh_j = np.take(fresh, j)
+    vj = np.take(v_peer, j, axis=0)
+    share = np.where(fresh_j, 0.5, 1.0)
+    b = np.einsum("mj,mj->m", normals, np.take(own_v, i, axis=0) + share[:, None] * u)
     scale = config.avoidance_weight / config.omega
     direction = -rel_pos / np.maximum(dist, 1e-9)[:, None]  # peer → drone
     # The right-hand rule answers a throttle beyond a dead band only, and inside the radius only
@@ -204,13 +208,12 @@ def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarr
     # setpoints stand near d_safe apart otherwise orbited each other (tracking pulls them in, the
     # row throttles a little, the sidestep turns them, the turn adds tracking error).
     inside = dist <= r
-    b_side = np.where(inside, np.einsum("mj,mj->m", normals, v_peer[j]), b) - config.avoidance_sidestep_deadband_mps
+    b_side = np.where(inside, np.einsum("mj,mj->m", normals, vj), b) - config.avoidance_sidestep_deadband_mps
     # the side is free against a silent peer; against one that stands still (no partner turning
     # with the drone) when the target clearly leans to it
-    vj = v_peer[j]
     still = np.einsum("mj,mj->m", vj, vj) < STILL_MPS**2
-    free = np.where(~fresh[j], 0.0, np.where(still, STILL_LEAN, np.inf))
-    return i, normals * scale, b * scale, shared.ids[j], direction, free, b_side * scale
+    free = np.where(~fresh_j, 0.0, np.where(still, STILL_LEAN, np.inf))
+    return i, normals * scale, b * scale, np.take(shared.ids, j), direction, free, b_side * scale
 
 
 def _unit_normals(x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
