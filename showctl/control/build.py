@@ -289,18 +289,23 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
         if i.size == 0:
             return i, j, np.zeros(n, np.int64), (np.zeros((0, 3)), np.zeros(0))
         in_order = not np.any(i[1:] < i[:-1])  # sorted by drone (explicit peer lists): repeat, no gather
-        kept, xs, ds_, counted = [], [], [], None if radius is None else np.zeros(n, np.int64)
+        starts = np.searchsorted(i, np.arange(n + 1)) if in_order else None  # each drone's first row
+        counted = None
+        if radius is not None:  # all rows, less those found outside the radius below
+            counted = np.diff(starts) if in_order else np.bincount(i, minlength=n)
+        kept, xs, ds_ = [], [], []
         with np.errstate(divide="ignore", invalid="ignore"):
-            return _run(i, j, all_rows, radius, in_order, kept, xs, ds_, counted)
+            return _run(i, j, all_rows, radius, starts, kept, xs, ds_, counted)
 
-    def _run(i, j, all_rows, radius, in_order, kept, xs, ds_, counted):
+    def _run(i, j, all_rows, radius, starts, kept, xs, ds_, counted):
         for start in range(0, i.size, PREFILTER_CHUNK):  # chunks stay in cache (measured 1.7× faster)
             stop = min(start + PREFILTER_CHUNK, i.size)
             ic = i[start:stop]
             # per-drone columns one at a time (each below malloc's mmap threshold: no page faults)
-            if in_order:
-                first = int(ic[0])
-                seg, cnt = per_drone[:, first:int(ic[-1]) + 1], np.bincount(ic - first)
+            if starts is not None:
+                first, last = int(ic[0]), int(ic[-1])
+                seg = per_drone[:, first:last + 1]
+                cnt = np.diff(np.minimum(np.maximum(starts[first:last + 2], start), stop))
                 own = lambda k: np.repeat(seg[k], cnt)  # noqa: E731
             else:
                 own = lambda k: np.take(per_drone[k], ic)  # noqa: E731
@@ -314,7 +319,9 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
             if radius is not None:
                 # the radius test of _candidate_pairs on the same d (d computed as np.linalg.norm does)
                 inside = d <= np.take(radius, ic)
-                counted += np.bincount(np.take(ic, np.flatnonzero(inside)), minlength=n)
+                outside = np.flatnonzero(~inside)
+                if outside.size:
+                    counted = counted - np.bincount(np.take(ic, outside), minlength=n)
                 keep &= inside
             keep = np.flatnonzero(keep)
             kept.append(keep + start)
@@ -322,6 +329,8 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
             ds_.append(np.take(d, keep))
         cat = (lambda parts: parts[0]) if len(kept) == 1 else np.concatenate  # noqa: E731
         keep, d = cat(kept), cat(ds_)
+        if counted is not None:
+            counted = counted.astype(np.int64)
         x = np.empty((keep.size, 3))
         for k in range(3):
             x[:, k] = cat([c[k] for c in xs])

@@ -430,7 +430,7 @@ class VertexBackend(Backend):
         # Fast path: v_pid inside the box and satisfying every soft row is optimal (f = 0 there).
         bp = np.einsum("nkj,nj->nk", rot, p3)
         in_box = ((bp >= lo3 - FEAS_TOL) & (bp <= hi3 + FEAS_TOL)).all(axis=1)
-        row_bad = np.einsum("rj,rj->r", soft_a, p3[owner]) < soft_b
+        row_bad = np.einsum("rj,rj->r", soft_a, np.repeat(p3, counts, axis=0)) < soft_b  # (owner is sorted)
         easy = in_box & (np.bincount(owner[row_bad], minlength=n) == 0)
         v[easy, :3] = p3[easy]
         todo = np.flatnonzero(~easy)
@@ -440,7 +440,7 @@ class VertexBackend(Backend):
         work = np.zeros(owner.size, dtype=bool)
         if todo.size and owner.size:
             v_ref = np.einsum("nkj,nk->nj", rot, np.clip(bp, lo3, hi3))
-            resid = np.einsum("rj,rj->r", soft_a, v_ref[owner]) - soft_b
+            resid = np.einsum("rj,rj->r", soft_a, np.repeat(v_ref, counts, axis=0)) - soft_b
             work[_most_violated(np.flatnonzero(resid < 0), resid, owner, self.start_rows)] = True
             if batch.warm is not None:
                 work |= batch.warm  # the rows tight at the previous optimum: often all it needs
@@ -458,7 +458,7 @@ class VertexBackend(Backend):
             in_todo = np.zeros(n, dtype=bool)
             in_todo[todo] = True
             sel = np.flatnonzero(work & in_todo[owner])  # rows are stored drone by drone
-            vv, kk = solve_ragged(p3[todo], rot[todo], lo3[todo], hi3[todo], soft_a[sel], soft_b[sel],
+            vv, kk = solve_ragged(p3[todo], rot[todo], lo3[todo], hi3[todo], np.take(soft_a, sel, axis=0), np.take(soft_b, sel),
                                   wcount[todo], batch.omega)
             v[todo, :3] = vv
             ok[todo] = kk
@@ -469,7 +469,8 @@ class VertexBackend(Backend):
             if cand.size == 0:
                 todo = todo[:0]
                 break
-            resid = np.einsum("rj,rj->r", soft_a[cand], v[owner[cand], :3]) - soft_b[cand]
+            resid = (np.einsum("rj,rj->r", np.take(soft_a, cand, axis=0), np.take(v[:, :3], np.take(owner, cand), axis=0))
+                     - np.take(soft_b, cand))
             viol = resid < -1e-12
             new_rows = _most_violated(cand[viol], resid[viol], owner, self.add_rows, local=True)
             if new_rows.size == 0:
@@ -488,7 +489,7 @@ class VertexBackend(Backend):
             if sol.ok:
                 v[i] = sol.v
                 v[i, 3] = np.clip(p[i, 3], batch.lo[i, 3], batch.hi[i, 3])
-        slack = np.maximum(0.0, soft_b - np.einsum("rj,rj->r", soft_a, v[owner, :3]))
+        slack = np.maximum(0.0, soft_b - np.einsum("rj,rj->r", soft_a, np.repeat(v[:, :3], counts, axis=0)))
         obj = np.abs(v[:, :3] - p3).sum(axis=1) + batch.omega * np.bincount(owner, weights=slack, minlength=n)
         obj = obj + yaw_cost
         elapsed = time.perf_counter() - t0
