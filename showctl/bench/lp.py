@@ -78,9 +78,11 @@ def batch_of(lps: list[ControlInputs]) -> ControlInputs:
                          cat("desired_pose"), cat("desired_velocity"), shared)
 
 
-BATCH_ROWS = 25_000
-"""Peer rows per timed batch (1000 LPs of 5 rows in one batch, 5 LPs of 5000: larger batches of
-large LPs leave the cache and build slower per row, measured)."""
+BATCH_ROWS = 100_000
+"""Peer rows per timed batch (1000 LPs of 5 or 50 rows in one batch, 200 of 500, 20 of 5000; the
+controller batches all its drones). It was 25,000 while larger batches of large LPs built slower per
+row; since build_batch prefilters in cache-sized chunks they do not (measured at 5000 rows, pruned:
+5 LPs per batch 0.60 ms per LP, 10 LPs 0.48, 20 LPs 0.42; unpruned 1.42 and 1.33)."""
 MIN_SAMPLES = 5
 """A batched backend is timed over at least this many batches (repeating the LPs if needed)."""
 

@@ -30,7 +30,7 @@ def bench_lp(
     Random inputs: own position uniform in a 20 x 20 x 10 m box, desired pose within 2 m,
     velocities up to 3 m/s, the other drones uniform in a cube around the drone at about one per
     8 m^3; velocity-level constraints, d_safe 1 m, a_max 0.2 m/s^2. A batched backend reports its
-    batch's time divided by its LPs: each LP is one drone with its own peers, up to 25,000 peer rows
+    batch's time divided by its LPs: each LP is one drone with its own peers, up to 100,000 peer rows
     per batch built in one build_batch call and solved in one solve_batch call (medians over at
     least 5 batches).
     """
