@@ -59,8 +59,8 @@ def _candidate_pairs(own_pos, own_ids, shared, radius, prefilter=None):
     radius, self excluded, (N,) how many each drone has, and (p_e − p_j (R, 3), d (R,)) of the pairs
     where the prefilter computed them (else None).
 
-    ``prefilter(i, j, all_rows, radius) -> (i, j, counts, geometry)`` (optional,
-    :func:`_peer_prefilter`) drops pairs whose row exact pruning would drop anyway; with explicit
+    ``prefilter() -> None or f``, ``f(i, j, all_rows, radius) -> (i, j, counts, geometry)``
+    (optional, made only for PREFILTER_MIN_ROWS pairs or more; :func:`_peer_prefilter`) drops pairs whose row exact pruning would drop anyway; with explicit
     peer lists it runs instead of the radius test (it does the same test and counts the pairs within
     the radius), otherwise after the spatial search."""
     n, m = own_pos.shape[0], shared.n
@@ -71,6 +71,10 @@ def _candidate_pairs(own_pos, own_ids, shared, radius, prefilter=None):
         # explicit peer lists (bench lp batches independent LPs): row j is a peer of drone owner[j] only
         i = np.asarray(owner, dtype=np.int64)
         j = np.arange(m, dtype=np.int64)
+        if prefilter is not None and m >= PREFILTER_MIN_ROWS:
+            prefilter = prefilter()
+        else:
+            prefilter = None
         if prefilter is not None:
             not_self = np.take(own_ids, i) != shared.ids
             all_rows = bool(not_self.all())
@@ -94,6 +98,10 @@ def _candidate_pairs(own_pos, own_ids, shared, radius, prefilter=None):
     keep = own_ids[i] != shared.ids[j]
     i, j = i[keep], j[keep]
     counts = np.bincount(i, minlength=n)
+    if prefilter is not None and i.size >= PREFILTER_MIN_ROWS:
+        prefilter = prefilter()
+    else:
+        prefilter = None
     if prefilter is not None:
         i, j, _, geom = prefilter(i, j, False, None)
         return i, j, counts, geom
@@ -231,6 +239,9 @@ PREFILTER = True
 SIDESTEP_LIVE_ROWS_ONLY = True
 """Hand add_sidestep only the rows that throttle v_ref (the others add exactly 0 to its push);
 False hands it every peer and avoidance row (the reference path, for tests)."""
+PREFILTER_MIN_ROWS = 512
+"""Fewer candidate pairs than this are built without the prefilter (its set-up, about 0.1 ms, costs
+more than it saves; measured on single bench LPs)."""
 PREFILTER_CHUNK = 8192
 """Rows per prefilter pass (its columns stay in the cache)."""
 PREFILTER_TOL_MPS = 1e-6
@@ -501,7 +512,9 @@ def build_batch(
         radius = radius + 1e-6
     else:
         radius = np.full(n, np.inf)
-    prefilter = _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude")
+    def prefilter():
+        return _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude")
+
     i, j, n_candidates, geometry = _candidate_pairs(own_pos, inputs.ids, shared, radius, prefilter)
     if i.size:
         if geometry is None:

@@ -11,6 +11,15 @@ from showctl.control import ControlInputs, ControllerConfig, SharedStates
 from showctl.control.build import build_batch
 from showctl.platform.profile import PROFILES
 
+@pytest.fixture(autouse=True, scope="module")
+def _prefilter_every_build():
+    """The prefilter is skipped below PREFILTER_MIN_ROWS candidate pairs; here it runs always."""
+    old = build.PREFILTER_MIN_ROWS
+    build.PREFILTER_MIN_ROWS = 0
+    yield
+    build.PREFILTER_MIN_ROWS = old
+
+
 FIELDS = ("soft_a", "soft_b", "soft_kind", "soft_ref", "soft_offsets", "n_candidates", "v_pid", "lo", "hi",
           "box_rot", "speed_cap", "speed_searched")
 
