@@ -506,7 +506,20 @@ def build_batch(
     d_reach = config.d_safe_m + margin_max
     if config.prune_redundant:
         if config.safety_model == "velocity":
-            radius = d_reach + speed**2 / (2 * a_max.min()) + speed * config.dt_s + a_max.sum() * config.dt_s**2
+            # A row −v·n̂ ≤ v_next(d) + c binds for some v with ‖v‖ ≤ s only if v_next(d) < s + c,
+            # c the shared-velocity term (relative: the peer's closing speed, ≤ ‖v_j‖; reciprocal:
+            # −v·n̂ ≤ (c_i − c_j + v_next)/2 binds only if v_next < 2s + ‖v_e‖ + ‖v_j‖). v_next(d) ≥
+            # v_max(d − d_reach; a_min, τ) − a_sum Δt, and v_max(g) < S ⇔ g < S²/2a + Sτ.
+            closing = speed
+            if config.peer_model != "static" and shared.velocities_mps is not None and shared.n:
+                v_sh, fresh_sh = _peer_velocities(inputs, config)
+                vj_max = float(np.sqrt(np.einsum("mj,mj->m", v_sh, v_sh)).max())
+                if config.peer_model == "relative":
+                    closing = speed + vj_max
+                else:
+                    closing = 2 * speed + np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3])) + vj_max
+            s_eff = closing + a_max.sum() * config.dt_s
+            radius = d_reach + s_eff**2 / (2 * a_max.min()) + s_eff * config.reaction_time_s
         else:
             radius = d_reach + speed * config.dt_s
         radius = radius + 1e-6

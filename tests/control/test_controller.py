@@ -216,3 +216,22 @@ def test_drone_excludes_itself_and_is_decentralized(config):
                               inp.desired_velocity[i:i + 1], inp.shared)
         one = ctl.step(alone)
         assert one.objective[0] == pytest.approx(full.objective[i], abs=1e-7)
+
+
+@pytest.mark.parametrize("peer_model", ["relative", "reciprocal"])
+@pytest.mark.parametrize("d", [8.0, 20.0, 40.0])
+def test_pruning_keeps_a_fast_peer_far_away(peer_model, d):
+    # a peer approaching at 6 m/s from far away binds under the shared-velocity models: the peer
+    # search must reach it (found by review: the radius once counted only the drone's own speed)
+    from showctl.control import ControlInputs, SharedStates
+
+    base = ControllerConfig(d_safe_m=1.0, a_max_mps2=(0.2, 0.2, 0.2), avoidance="none", fence=None,
+                            peer_model=peer_model, sidestep_gain=0.0)
+    v_peer = np.array([[-6.0, 0, 0]])
+    shared = SharedStates(np.array([1]), np.array([[d, 0, 5.0]]), np.zeros(1), v_peer, intents_mps=v_peer)
+    inp = ControlInputs(0.0, np.array([0]), np.array([[0, 0, 5.0, 0]]), np.zeros((1, 4)), np.zeros(1),
+                        np.array([[0, 0, 5.0, 0]]), np.zeros((1, 4)), shared)
+    pruned = LPController(base, "highs").step(inp)
+    full = LPController(base.model_copy(update={"prune_redundant": False}), "highs").step(inp)
+    assert pruned.objective[0] == pytest.approx(full.objective[0], rel=1e-9, abs=1e-9)
+    np.testing.assert_allclose(pruned.velocity, full.velocity, atol=1e-9)
