@@ -161,14 +161,7 @@ def run_lp_bench(
             backend = get_backend(name)
             if use_batches and backend.batched:
                 build_t, solve_t, rows, failures, per = _time_batched(backend, inputs, config, progress)
-                total = build_t + solve_t
-                out.append(LPBenchRow(
-                    backend=name, n_constraints=size, n_lps=n_lps,
-                    build_median_ms=float(np.median(build_t) * 1e3), build_p95_ms=float(np.percentile(build_t, 95) * 1e3),
-                    solve_median_ms=float(np.median(solve_t) * 1e3), solve_p95_ms=float(np.percentile(solve_t, 95) * 1e3),
-                    total_median_ms=float(np.median(total) * 1e3), rows_after_pruning=float(np.mean(rows)),
-                    batched=True, failures=failures, batch_size=per,
-                ))
+                out.append(_row(name, size, n_lps, build_t, solve_t, rows, failures, batched=True, batch_size=per))
                 continue
             build_t = np.empty(n_lps)
             solve_t = np.empty(n_lps)
@@ -185,12 +178,18 @@ def run_lp_bench(
                 failures += int(not sol.ok[0])
                 if progress:
                     progress(1)
-            total = build_t + solve_t
-            out.append(LPBenchRow(
-                backend=name, n_constraints=size, n_lps=n_lps,
-                build_median_ms=float(np.median(build_t) * 1e3), build_p95_ms=float(np.percentile(build_t, 95) * 1e3),
-                solve_median_ms=float(np.median(solve_t) * 1e3), solve_p95_ms=float(np.percentile(solve_t, 95) * 1e3),
-                total_median_ms=float(np.median(total) * 1e3), rows_after_pruning=float(np.mean(rows)),
-                batched=False, failures=failures,
-            ))
+            out.append(_row(name, size, n_lps, build_t, solve_t, rows, failures, batched=False))
     return out
+
+
+def _row(name: str, size: int, n_lps: int, build_t: np.ndarray, solve_t: np.ndarray, rows: np.ndarray,
+         failures: int, **extra) -> LPBenchRow:
+    """A result row from per-LP build and solve times (s)."""
+    total = build_t + solve_t
+    return LPBenchRow(
+        backend=name, n_constraints=size, n_lps=n_lps,
+        build_median_ms=float(np.median(build_t) * 1e3), build_p95_ms=float(np.percentile(build_t, 95) * 1e3),
+        solve_median_ms=float(np.median(solve_t) * 1e3), solve_p95_ms=float(np.percentile(solve_t, 95) * 1e3),
+        total_median_ms=float(np.median(total) * 1e3), rows_after_pruning=float(np.mean(rows)),
+        failures=failures, **extra,
+    )
