@@ -176,6 +176,19 @@ def _peer_velocities(inputs: ControlInputs, config: ControllerConfig) -> tuple[n
     return np.where(fresh[:, None], v, 0.0), fresh
 
 
+def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: np.ndarray) -> np.ndarray:
+    """(N, 3) each drone's velocity as its peers see it: its own fresh shared intent, else v_e."""
+    shared = inputs.shared
+    v_peer, fresh = _peer_velocities(inputs, config)
+    own_v = vel[:, :3].copy()
+    order = np.argsort(shared.ids, kind="stable")
+    k = np.clip(np.searchsorted(shared.ids[order], inputs.ids), 0, shared.n - 1)
+    row = order[k]
+    mine = (shared.ids[row] == inputs.ids) & fresh[row]
+    own_v[mine] = v_peer[row[mine]]
+    return own_v
+
+
 def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarray, j: np.ndarray,
                     vel: np.ndarray, radius_m: np.ndarray):
     """ORCA rows (config.avoidance) for candidate pairs (i, j), scaled to their weight.
@@ -539,8 +552,11 @@ def build_batch(
             a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s,
                                                     config.reaction_time_s)
             if config.peer_model != "static" and shared.velocities_mps is not None:
+                own = vel[:, :3]
+                if config.peer_model == "reciprocal" and shared.intents_mps is not None:
+                    own = _own_shared_velocity(inputs, config, vel)
                 b = rows.shared_velocity_bound(
-                    b, normals, vel[i, :3], shared.velocities_mps[j],
+                    b, normals, own[i], shared.velocities_mps[j],
                     (inputs.t_s - shared.stamps_s[j]) <= config.localization_timeout_s, config.peer_model,
                     None if shared.intents_mps is None else shared.intents_mps[j])
         else:

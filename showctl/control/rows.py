@@ -333,7 +333,10 @@ def shared_velocity_bound(
 
     Args:
         b: (m,) static rows' right-hand sides (−v_next).
-        normals: (m, 3); own_velocity_mps: (m, 3) the owner's v_e per row; peer_velocity_mps: (m, 3);
+        normals: (m, 3); own_velocity_mps: (m, 3) the owner's velocity per row — for ``reciprocal``
+        the builder passes the drone's own shared intent, so that both drones of a pair split the
+        same closing speed (with v_e against the peer's intent the halves did not add up);
+        peer_velocity_mps: (m, 3);
         peer_fresh: (m,) bool.
     """
     v_next = -b
