@@ -176,11 +176,16 @@ def _peer_velocities(inputs: ControlInputs, config: ControllerConfig) -> tuple[n
     return np.where(fresh[:, None], v, 0.0), fresh
 
 
-def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: np.ndarray) -> np.ndarray:
-    """(N, 3) each drone's velocity as its peers see it: its own fresh shared intent, else v_e."""
+def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: np.ndarray,
+                         peer_velocities=None) -> np.ndarray:
+    """(N, 3) each drone's velocity as its peers see it: its own fresh shared intent, else v_e
+    (so that both drones of a pair compute the same relative velocity and their halves add up).
+    ``peer_velocities``: :func:`_peer_velocities`' result, when already at hand."""
     shared = inputs.shared
-    v_peer, fresh = _peer_velocities(inputs, config)
+    v_peer, fresh = _peer_velocities(inputs, config) if peer_velocities is None else peer_velocities
     own_v = vel[:, :3].copy()
+    if not shared.n or shared.intents_mps is None:
+        return own_v
     order = np.argsort(shared.ids, kind="stable")
     k = np.clip(np.searchsorted(shared.ids[order], inputs.ids), 0, shared.n - 1)
     row = order[k]
@@ -199,15 +204,7 @@ def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarr
     shared = inputs.shared
     v_peer, fresh = _peer_velocities(inputs, config)
     radius_m = np.broadcast_to(np.asarray(radius_m, float), i.shape)
-    # own velocity as the peers see it (the drone's own shared intent where there is one), so that
-    # both drones of a pair compute the same relative velocity and their half-shares add up
-    own_v = vel[:, :3].copy()
-    if shared.n and shared.intents_mps is not None:
-        order = np.argsort(shared.ids, kind="stable")
-        k = np.clip(np.searchsorted(shared.ids[order], inputs.ids), 0, shared.n - 1)
-        row = order[k]
-        mine = (shared.ids[row] == inputs.ids) & fresh[row]
-        own_v[mine] = v_peer[row[mine]]
+    own_v = _own_shared_velocity(inputs, config, vel, (v_peer, fresh))
     # (gathers with np.take, each once: the same values as fancy indexing, faster)
     rel_pos = np.take(shared.positions_m, j, axis=0) - np.take(inputs.pose[:, :3], i, axis=0)
     rel_vel = np.take(own_v, i, axis=0) - np.take(v_peer, j, axis=0)
