@@ -195,14 +195,15 @@ def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: n
 
 
 def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarray, j: np.ndarray,
-                    vel: np.ndarray, radius_m: np.ndarray):
+                    vel: np.ndarray, radius_m: np.ndarray, peer_velocities=None):
     """ORCA rows (config.avoidance) for candidate pairs (i, j), scaled to their weight.
 
     A row n̂·v ≥ n̂·(v_e + ρu) with slack costs ω per unit; scaled by w/ω it costs w per m/s
     (the LP is the same as one with a per-row weight). Returns owner, a, b, peer id.
+    ``peer_velocities``: :func:`_peer_velocities`' result, when already at hand.
     """
     shared = inputs.shared
-    v_peer, fresh = _peer_velocities(inputs, config)
+    v_peer, fresh = _peer_velocities(inputs, config) if peer_velocities is None else peer_velocities
     radius_m = np.broadcast_to(np.asarray(radius_m, float), i.shape)
     own_v = _own_shared_velocity(inputs, config, vel, (v_peer, fresh))
     # (gathers with np.take, each once: the same values as fancy indexing, faster)
@@ -514,6 +515,7 @@ def build_batch(
     shared = inputs.shared
     margin_max = 0.0 if shared.margin_m is None or shared.n == 0 else float(np.max(shared.margin_m))
     d_reach = config.d_safe_m + margin_max
+    peer_vel = _peer_velocities(inputs, config)  # once per build: radius, sidestep sides, avoidance
     if config.prune_redundant:
         if config.safety_model == "velocity":
             # A row −v·n̂ ≤ v_next(d) + c binds for some v with ‖v‖ ≤ s only if v_next(d) < s + c,
@@ -522,7 +524,7 @@ def build_batch(
             # v_max(d − d_reach; a_min, τ) − a_sum Δt, and v_max(g) < S ⇔ g < S²/2a + Sτ.
             closing = speed
             if config.peer_model != "static" and shared.velocities_mps is not None and shared.n:
-                v_sh, fresh_sh = _peer_velocities(inputs, config)
+                v_sh = peer_vel[0]
                 vj_max = float(np.sqrt(np.einsum("mj,mj->m", v_sh, v_sh)).max())
                 if config.peer_model == "relative":
                     closing = speed + vj_max
@@ -551,7 +553,7 @@ def build_batch(
             if config.peer_model != "static" and shared.velocities_mps is not None:
                 own = vel[:, :3]
                 if config.peer_model == "reciprocal" and shared.intents_mps is not None:
-                    own = _own_shared_velocity(inputs, config, vel)
+                    own = _own_shared_velocity(inputs, config, vel, peer_vel)
                 b = rows.shared_velocity_bound(
                     b, normals, own[i], shared.velocities_mps[j],
                     (inputs.t_s - shared.stamps_s[j]) <= config.localization_timeout_s, config.peer_model,
@@ -568,14 +570,14 @@ def build_batch(
         if shared.velocities_mps is None:  # (_peer_velocities: no peer is fresh)
             parts_free.append(np.zeros(i.size))
         else:
-            parts_free.append(np.where(_peer_velocities(inputs, config)[1][j], np.inf, 0.0))
+            parts_free.append(np.where(peer_vel[1][j], np.inf, 0.0))
         parts_bside.append(b)
 
     if config.avoidance == "orca" and shared.n:
         oi, oj = _nearest_pairs(own_pos, inputs.ids, shared, config.avoidance_neighbors)
         if oi.size:
             o_r = config.d_safe_m + config.avoidance_margin_m + (0.0 if shared.margin_m is None else shared.margin_m[oj])
-            oi, oa, ob, oref, odir, ofree, obside = _avoidance_rows(inputs, config, oi, oj, vel, o_r)
+            oi, oa, ob, oref, odir, ofree, obside = _avoidance_rows(inputs, config, oi, oj, vel, o_r, peer_vel)
             parts_dir.append(odir)
             parts_free.append(ofree)
             parts_bside.append(obside)

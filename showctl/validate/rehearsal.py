@@ -43,15 +43,17 @@ class RehearsalResult:
     min_separation_m: float
     runs: list[RehearsalRun] = field(default_factory=list)
 
+    def _p99(self, values: list[float]) -> float | None:
+        """The 99th percentile, None with too few runs for one to mean anything."""
+        return None if len(self.runs) < PERCENTILE_MIN_RUNS else float(np.percentile(values, 99))
+
     @property
     def worst_d_safe_violation_m(self) -> float:
         return max(r.d_safe_violation_m for r in self.runs)
 
     @property
     def p99_d_safe_violation_m(self) -> float | None:
-        if len(self.runs) < PERCENTILE_MIN_RUNS:
-            return None
-        return float(np.percentile([r.d_safe_violation_m for r in self.runs], 99))
+        return self._p99([r.d_safe_violation_m for r in self.runs])
 
     @property
     def worst_inner_fence_m(self) -> float:
@@ -59,9 +61,7 @@ class RehearsalResult:
 
     @property
     def p99_inner_fence_m(self) -> float | None:
-        if len(self.runs) < PERCENTILE_MIN_RUNS:
-            return None
-        return float(np.percentile([r.inner_fence_excursion_m for r in self.runs], 99))
+        return self._p99([r.inner_fence_excursion_m for r in self.runs])
 
     @property
     def recommended_inflation_m(self) -> float:

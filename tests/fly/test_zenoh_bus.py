@@ -79,14 +79,17 @@ def test_bus_over_zenoh_shares_states_and_rejects_bad_ones():
         raw = b.declare_publisher(state_key(P, "ben"))
         assert _wait(lambda: (bus_b.put(time.monotonic(), [1.0, 2.0, 1.5], [0, 0, 0]) or True)
                      and np.isfinite(bus_a.peers.positions_m[1]).all())
-        time.sleep(0.2)  # let the messages in flight arrive: ben is silent from here on
+        # ben is silent from here on; a message still in flight may refresh his stamp, so ages are
+        # judged against the stamp each snapshot itself carries (no waiting on the clock)
         s0 = float(bus_a.peers.stamps_s[1])
         snap = bus_a.snapshot(s0)
         assert list(snap.ids) == [2]  # ben = index 1 → id 2 (the agent itself is id 0)
         assert np.allclose(snap.positions_m[0], [1.0, 2.0, 1.5])
         # a silent peer keeps its last position with a margin growing with its age, capped
-        later = bus_a.snapshot(s0 + 1.2)
-        assert later.margin_m[0] == pytest.approx(2.0 * (1.2 - 0.2))
+        t_later = s0 + 1.2
+        later = bus_a.snapshot(t_later)
+        assert later.margin_m[0] == pytest.approx(2.0 * (t_later - later.stamps_s[0] - 0.2))
+        assert later.margin_m[0] > 1.0
         assert bus_a.snapshot(s0 + 100).margin_m[0] == pytest.approx(3.0)
         before = bus_a.validator.n_rejected
         raw.put(good(name="cleo", index=2, t=1e9, seq=10**6))  # spoofed: cleo on ben's key
