@@ -94,7 +94,11 @@ class Stage(BaseModel):
     """How the LP uses the peers' shared velocities (ControllerConfig.peer_model); None = showctl's
     default. ``static`` is the paper's controller (positions only)."""
     sidestep: bool | None = None
-    """The right-hand sidestep (ControllerConfig.sidestep_gain); None = showctl's default, False = off."""
+    """The tracking target's shaping: the right-hand sidestep (ControllerConfig.sidestep_gain) and the
+    slide (ControllerConfig.slide); None = showctl's default, False = off (the paper's target)."""
+    braking_lag: bool | None = None
+    """The closed loop's lag in the braking bound (ControllerConfig.lag_in_bound); None = showctl's
+    default (on), False = the paper's bound on the command alone."""
     avoidance: Literal["none", "orca"] | None = None
     """Time-horizon avoidance rows (ControllerConfig.avoidance); None = showctl's default, ``none`` = the paper."""
     ground_z_m: float = 0.0

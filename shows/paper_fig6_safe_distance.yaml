@@ -14,6 +14,7 @@ stage:
   a_max: 0.2
   peer_model: static            # the paper's controller: only positions are shared
   sidestep: false
+  braking_lag: false           # the paper's bound on the command alone
   avoidance: none               # no time-horizon avoidance rows
 fleet:
   platform: bebop2

@@ -161,7 +161,8 @@ def controllers(stage_config: ControllerConfig) -> dict[str, ControllerConfig]:
     that tracking compares like with like; the paper's own experiments run it off)."""
     return {
         "paper": stage_config.model_copy(update={"peer_model": "static", "sidestep_gain": 0.0, "avoidance": "none",
-                                                 "avoidance_sidestep_gain": 0.0, "cap_target_speed": False}),
+                                                 "avoidance_sidestep_gain": 0.0, "cap_target_speed": False,
+                                                 "slide": False, "lag_in_bound": False}),
         "showctl": stage_config,
     }
 

@@ -176,6 +176,37 @@ def _peer_velocities(inputs: ControlInputs, config: ControllerConfig) -> tuple[n
     return np.where(fresh[:, None], v, 0.0), fresh
 
 
+def _response_lags(config: ControllerConfig) -> tuple[float, float]:
+    """(horizontal, vertical) lag of the closed loop behind a velocity command (s): for tilt-commanded
+    platforms the tilt loop's ramp lag 1/K_a plus the attitude lag, which stands in for the command
+    and estimate latencies the profile does not know (the measured lag in the 100-drone swap's crush
+    was about 0.35 s at 1/K_a = 0.33 s)."""
+    p = config.profile
+    if p.command_mode == "velocity":
+        return p.vertical_lag_s, p.vertical_lag_s
+    return 1.0 / p.ka_accel_per_s + p.attitude_lag_s, p.vertical_lag_s
+
+
+def _peer_estimates(inputs: ControlInputs, config: ControllerConfig) -> np.ndarray:
+    """(M, 3) each peer's shared velocity *estimate* (not its intent) where fresh and finite, else 0
+    (for the lag distance: how fast the pair closes now)."""
+    shared = inputs.shared
+    if shared.velocities_mps is None:
+        return np.zeros((shared.n, 3))
+    v = shared.velocities_mps
+    fresh = ((inputs.t_s - shared.stamps_s) <= config.localization_timeout_s) & np.isfinite(v).all(axis=1)
+    return np.where(fresh[:, None], v, 0.0)
+
+
+def _max_peer_speed(shared) -> float:
+    """The fastest shared velocity estimate (m/s; 0 if none)."""
+    if shared.velocities_mps is None or shared.n == 0:
+        return 0.0
+    sp = np.sqrt(np.einsum("mj,mj->m", shared.velocities_mps, shared.velocities_mps))
+    sp = sp[np.isfinite(sp)]
+    return float(sp.max()) if sp.size else 0.0
+
+
 def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: np.ndarray,
                          peer_velocities=None) -> np.ndarray:
     """(N, 3) each drone's velocity as its peers see it: its own fresh shared intent, else v_e
@@ -261,7 +292,8 @@ position level: this × Δt): far above the rounding of either computation, so e
 one ``min_over_box(a) < b`` drops too. Rows within the tolerance go on to the exact test."""
 
 
-def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, a_max, rotated: bool):
+def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, a_max, rotated: bool,
+                    lag_own=None, lag_peer=None):
     """A function ``(i, j, all_rows) -> (i, j)`` that drops candidate pairs whose safe-distance row is
     satisfied by every v of the drone's hard box, computed before normals and rows are built.
 
@@ -272,6 +304,8 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
     −v_next + |v_j| (relative model). A pair is dropped only when the test holds by
     PREFILTER_TOL_MPS; the kept pairs get their rows and the exact test as before, so the LP is the
     same. None (no prefilter) for the reciprocal model, whose b also depends on the own velocity.
+    ``lag_own`` (N,), ``lag_peer`` (M,): with config.lag_in_bound, T_max‖v_e‖ and T_max‖v_j‖, an
+    upper bound of the lag distance taken off each gap (a smaller gap only keeps more rows).
     """
     velocity_model = config.safety_model == "velocity"
     shares = velocity_model and config.peer_model != "static" and shared.velocities_mps is not None
@@ -293,6 +327,10 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
     h2 = float(half[0, 2]) if (half[:, 2] == half[0, 2]).all() else None  # the vertical box is usually the profile's
     if h2 is None:
         cols += [half[:, 2:]]
+    k_lag = None
+    if lag_own is not None and velocity_model:
+        k_lag = sum(c.shape[1] if c.ndim == 2 else 1 for c in cols)
+        cols += [lag_own[:, None]]
     per_drone = np.ascontiguousarray(np.column_stack(cols).T)
     pos_t = [shared.positions_m[:, k] for k in range(3)]  # strided views: read once per row
     d_safe = config.d_safe_m if shared.margin_m is None else config.d_safe_m + shared.margin_m
@@ -405,6 +443,9 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
         ds = d_safe if scalar_d_safe else peer(d_safe)
         if velocity_model:
             gap = d - ds
+            if k_lag is not None:
+                gap -= own(k_lag)
+                gap -= peer(lag_peer)
             ok = gap >= 0  # rows inside d_safe are left to the exact test
             np.maximum(gap, 0.0, out=gap)
             acc = adx  # a_de · d = Σ a_k |x_k|
@@ -491,7 +532,9 @@ def build_batch(
     if config.feedforward and config.accel_feedforward and inputs.desired_acceleration is not None:
         acc = np.where(finite[:, None], inputs.desired_acceleration, 0.0)
         acc = np.where(np.isfinite(acc), acc, 0.0)
-        lead = np.array([1.0 / p.ka_accel_per_s + p.attitude_lag_s] * 2 + [p.vertical_lag_s, p.yaw_lag_s])
+        # the tilt loop around the attitude lag τ is 1/(τ/K_a s² + s/K_a + 1): a ramp trails by 1/K_a
+        # (τ enters at the jerk); a lead of 1/K_a + τ overshot the end of a 2 s speed ramp by 0.19 m
+        lead = np.array([1.0 / p.ka_accel_per_s] * 2 + [p.vertical_lag_s, p.yaw_lag_s])
         if p.command_mode == "velocity":
             lead = np.array([p.vertical_lag_s] * 3 + [p.yaw_lag_s])
         v_pid = v_pid + acc * lead
@@ -503,6 +546,7 @@ def build_batch(
 
     a_max = np.asarray(config.a_max_mps2, dtype=float)
     own_pos = pose[:, :3]
+    lag_h, lag_v = _response_lags(config)
     # Farthest any feasible v can move along any direction: a bound for exact pruning.
     vcap = np.sqrt((np.maximum(np.abs(lo[:, :3]), np.abs(hi[:, :3])) ** 2).sum(axis=1))
     speed = vcap if speed_bound_mps is None else np.minimum(vcap, speed_bound_mps)
@@ -532,13 +576,23 @@ def build_batch(
                     closing = 2 * speed + np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3])) + vj_max
             s_eff = closing + a_max.sum() * config.dt_s
             radius = d_reach + s_eff**2 / (2 * a_max.min()) + s_eff * config.reaction_time_s
+            if config.lag_in_bound:  # the gap is taken less T·c_e, c_e ≤ ‖v_e‖ + max‖v_j‖
+                radius = radius + max(lag_h, lag_v) * (np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3]))
+                                                       + _max_peer_speed(shared))
         else:
             radius = d_reach + speed * config.dt_s
         radius = radius + 1e-6
     else:
         radius = np.full(n, np.inf)
     def prefilter():
-        return _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude")
+        lag_own = lag_peer = None
+        if config.lag_in_bound:
+            t_max = max(lag_h, lag_v)
+            lag_own = t_max * np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3]))
+            est = _peer_estimates(inputs, config)
+            lag_peer = t_max * np.sqrt(np.einsum("mj,mj->m", est, est))
+        return _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude",
+                               lag_own, lag_peer)
 
     i, j, n_candidates, geometry = _candidate_pairs(own_pos, inputs.ids, shared, radius, prefilter)
     if i.size:
@@ -548,7 +602,12 @@ def build_batch(
             normals, dist = _unit_normals(*geometry)
         d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
         if config.safety_model == "velocity":
-            a, b = rows.safe_distance_velocity_rows(normals, dist, d_safe, a_max, p.kp_push_per_s, config.dt_s,
+            dist_b = dist
+            if config.lag_in_bound:
+                lag = rows.lag_distance(normals, np.take(vel[:, :3], i, axis=0), _peer_estimates(inputs, config)[j],
+                                        rows.response_lag(normals, lag_h, lag_v))
+                dist_b = rows.lag_reduced_distance(dist, d_safe, lag)
+            a, b = rows.safe_distance_velocity_rows(normals, dist_b, d_safe, a_max, p.kp_push_per_s, config.dt_s,
                                                     config.reaction_time_s)
             if config.peer_model != "static" and shared.velocities_mps is not None:
                 own = vel[:, :3]
@@ -601,6 +660,10 @@ def build_batch(
         normals = pn[plane]
         dist = d[owner, plane]
         if config.safety_model == "velocity":
+            if config.lag_in_bound:  # (the fence stands still: c_e = the drone's own outward speed)
+                lag = rows.lag_distance(normals, np.take(vel[:, :3], owner, axis=0), np.zeros_like(normals),
+                                        rows.response_lag(normals, lag_h, lag_v))
+                dist = rows.lag_reduced_distance(dist, 0.0, lag)
             a, b = rows.safe_distance_velocity_rows(normals, dist, 0.0, a_max, p.kp_push_per_s, config.dt_s)
         else:
             a, b = rows.safe_distance_position_rows(normals, dist, 0.0, config.dt_s)
@@ -666,6 +729,13 @@ def build_batch(
                               free_side=np.take(sfree, sel))
             if config.cap_target_speed:
                 v_pid = _cap_horizontal(v_pid, p.max_horizontal_speed_mps)
+        if config.slide and owner.size:
+            # from v_pid in the hard box, where every pruned row holds (exactness is kept)
+            x0 = rows._clip_to_box(v_pid[:, :3], box_rot, lo[:, :3], hi[:, :3])
+            target, moved = rows.slide_target(x0, owner, a, b, box_rot, lo, hi)
+            if moved.any():
+                v_pid = v_pid.copy()
+                v_pid[moved, :3] = target[moved]
     else:
         owner = np.zeros(0, np.int64)
         a = np.zeros((0, 3))

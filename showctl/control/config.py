@@ -39,9 +39,12 @@ class ControllerConfig(BaseModel):
     feedforward: bool = True
     """v_pid = v_d + K_P e + K_D ė (showctl's default) instead of the paper's K_P e + K_D ė."""
     accel_feedforward: bool = True
-    """With feed-forward on and ẍ_d given, add ẍ_d · (1/K_a + attitude lag) horizontally and
+    """With feed-forward on and ẍ_d given, add ẍ_d / K_a horizontally and
     ẍ_d · vertical lag vertically (ψ̈_d · yaw lag for yaw): the lead the model (17)–(20) and the
-    profile's response lags need so that v_e reaches v_d on time. Off = velocity feed-forward only."""
+    profile's response lags need so that v_e reaches v_d on time. The tilt loop closed round the
+    attitude lag τ trails a ramp by 1/K_a only (τ enters at the jerk): a lead of 1/K_a + τ overshot
+    the end of a 2 s speed ramp to 2 m/s by 0.19 m (0.07 m with 1/K_a). Off = velocity feed-forward
+    only."""
     fence: Geofence | None = None
     """The inner fence the controller works against; None = no geofence constraints."""
     ground_z_m: float = 0.0
@@ -64,12 +67,27 @@ class ControllerConfig(BaseModel):
     by gain·e to the drone's right of the peer (ẑ × n̂), so that head-on meetings resolve by both
     drones sidestepping the same way instead of freezing. Only the objective's target moves; the
     constraints and their guarantees are unchanged. 0 = off (the paper)."""
+    slide: bool = True
+    """The tracking target is moved to the velocity nearest it (Euclidean) that its peer, fence
+    and avoidance rows allow — ORCA's own choice — before the LP runs (rows.slide_target): L1
+    tracking pays a sideways m/s in full for a forward fraction, so a drone whose way is blocked by
+    a peer almost straight ahead stopped where it could slide round it (the last drones slotting
+    into the 100-drone swap's goal ring waited there for tens of seconds). Only the target moves.
+    Off = the paper."""
     sidestep_max_mps: float = Field(default=2.0, ge=0)
     """Largest sidestep added to the tracking target."""
     reaction_time_s: float = Field(default=0.0, ge=0)
     """τ of the peer rows' braking bound (rows.velocity_level_bound): closing speeds are limited
     so that v τ + v²/2a_de fits the gap — the distance flown before braking takes hold counts.
     0 = the paper's sqrt(2 a_de gap)."""
+    lag_in_bound: bool = True
+    """The peer rows' braking distance counts the closed loop's lag (rows.lag_distance): a vehicle
+    that follows its command with a first-order lag T keeps closing for about T × its present
+    closing speed c_e after the command drops, so the bound is taken at the gap less T·max(c_e, 0)
+    (T = 1/K_a + attitude lag horizontally, the vertical lag vertically; c_e from the drone's
+    estimate and the peer's shared velocity; for a fence plane the drone's outward speed). In the 100-drone swap the commanded closing speeds
+    kept to the bound while the true ones ran 0.4–0.7 m/s above it, and pairs came to 0.85 m.
+    Off = the paper's bound on the command alone."""
     cap_target_speed: bool = True
     """v_pid's horizontal part (with any sidestep) is capped at the profile's
     max_horizontal_speed_mps: a drone far behind its trajectory (held up in a crowd, blown off)
@@ -108,6 +126,7 @@ class ControllerConfig(BaseModel):
     def paper(**overrides: Any) -> ControllerConfig:
         """The paper's controller: static peers, no sidestep, no feed-forward."""
         base: dict[str, Any] = dict(peer_model="static", sidestep_gain=0.0, avoidance_sidestep_gain=0.0, avoidance="none",
+                                    slide=False, lag_in_bound=False,
                                     cap_target_speed=False, feedforward=False,
                                     accel_feedforward=False)
         base.update(overrides)
@@ -129,8 +148,11 @@ class ControllerConfig(BaseModel):
             base["peer_model"] = stage.peer_model
         if stage.avoidance is not None:
             base["avoidance"] = stage.avoidance
+        if stage.braking_lag is not None:
+            base["lag_in_bound"] = stage.braking_lag
         if stage.sidestep is False:
             base["sidestep_gain"] = 0.0
             base["avoidance_sidestep_gain"] = 0.0
+            base["slide"] = False
         base.update(overrides)
         return ControllerConfig(**base)

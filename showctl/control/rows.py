@@ -102,6 +102,42 @@ def velocity_level_bound(
     return v_max - a_de_mps2 * dt_s
 
 
+def response_lag(normals: np.ndarray, lag_horizontal_s: float, lag_vertical_s: float) -> np.ndarray:
+    """(m,) the closed loop's lag along each unit normal: T_h |n̂_h|² + T_v n̂_z² (s)."""
+    nz2 = normals[:, 2] ** 2
+    return lag_horizontal_s * (1.0 - nz2) + lag_vertical_s * nz2
+
+
+def lag_distance(
+    normals: np.ndarray, own_velocity_mps: np.ndarray, peer_velocity_mps: np.ndarray, lag_s: np.ndarray,
+) -> np.ndarray:
+    """How far a pair keeps closing while the closed loop catches up with a braking command (m).
+
+    A velocity that follows its command with a first-order lag T covers ∫v dt = ∫v_cmd dt + T (v(0)
+    − v(∞)): braking from now to a stop takes T·c_e more than the command's own profile, c_e the
+    present closing speed −(v_e − v_j)·n̂. The braking bound is taken at the gap less this.
+
+    Args:
+        normals: (m, 3) unit normals from the peer to the drone.
+        own_velocity_mps, peer_velocity_mps: (m, 3) the drone's estimate and the peer's (0 if unknown).
+        lag_s: (m,) T along each normal (:func:`response_lag`).
+    Returns:
+        (m,) T·max(c_e, 0), ≥ 0.
+    """
+    closing = -np.einsum("mj,mj->m", own_velocity_mps - peer_velocity_mps, normals)
+    out = lag_s * np.maximum(closing, 0.0)
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def lag_reduced_distance(distance_m: np.ndarray, d_safe_m, lag_m: np.ndarray) -> np.ndarray:
+    """The distance the braking bound is taken at: d less the lag distance, but never below d_safe
+    when d is outside it (the lag asks a drone to stop closing, not to push away: pairs holding a
+    formation at d_safe otherwise pushed, sidestepped and orbited each other). Inside d_safe, d."""
+    d = np.asarray(distance_m, float)
+    room = np.maximum(d - d_safe_m, 0.0)
+    return d - np.minimum(lag_m, room)
+
+
 def peer_geometry(
     own_position_m: np.ndarray, peer_positions_m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -413,8 +449,10 @@ def orca_planes(
 
     A head-on x₀ on the cone's axis has no nearest side; the drone's right, ẑ × P̂, is taken (the
     peer, seeing −P, takes the same side of the pair, so the two agree). Pairs already closer than
-    R (no cone) get n̂ = −P̂ and depth max(x₀·P̂, 0) + (R − |P|)/1 s: u cancels any approach and
-    opens the pair back to R within a second.
+    R (no cone) get n̂ = −P̂ and depth x₀·P̂ + (R − |P|)/1 s: x₀ + u opens the pair at
+    (R − |P|)/1 s, back to R within about a second (a pair already opening faster is left alone;
+    with max(x₀·P̂, 0) the opening was asked for on top of the present one, tick after tick, and a
+    formation held at d_safe, inside R, drifted apart).
 
     Args:
         rel_pos_m: (m, 3) P = p_j − p_i.
@@ -458,5 +496,127 @@ def orca_planes(
     normals = np.where(on_cap[:, None], w_dir, n_leg)
     depth = np.where(on_cap, depth_cap, depth_leg)
     normals = np.where(ok[:, None], normals, -axis)
-    depth = np.where(ok, depth, np.maximum(s, 0.0) + (r - dist) / OVERLAP_SEPARATION_S)
+    depth = np.where(ok, depth, s + (r - dist) / OVERLAP_SEPARATION_S)
     return normals, depth[:, None] * normals, depth
+
+
+def _clip_to_box(v: np.ndarray, box_rot: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n, 3) v brought into the hard box lo ≤ B v ≤ hi (B orthonormal, so Bᵀ undoes it)."""
+    w = np.einsum("nkj,nj->nk", box_rot, v)
+    return np.einsum("nkj,nk->nj", box_rot, np.clip(w, lo, hi))
+
+
+SLIDE_ROUNDS = 3
+"""Rows the slide target can rest on at once (a point in 3-D has at most three independent ones)."""
+
+
+def slide_target(
+    x0: np.ndarray, owner: np.ndarray, a: np.ndarray, b: np.ndarray, box_rot: np.ndarray, lo: np.ndarray,
+    hi: np.ndarray, rounds: int = SLIDE_ROUNDS, tol: float = 1e-9,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The point nearest x0 (Euclidean) on the rows a·v ≥ b, found by a small active set.
+
+    ORCA chooses the velocity nearest the preferred one inside its half-planes; an L1 tracking
+    objective instead pays a sideways m/s in full for a forward fraction, so a drone whose way is
+    blocked by a peer almost straight ahead stops where ORCA would slide along the peer. Moving
+    the LP's tracking target here gives the LP that choice while it keeps every constraint.
+
+    Each round adds the row the current point violates most (by distance, b − a·v over ‖a‖),
+    projects x0 onto the planes of the active rows (dropping one whose multiplier turns negative),
+    and brings the point into the hard box. Every point tested lies in the box, where rows that
+    exact pruning drops hold, so the result does not depend on pruning.
+
+    Args:
+        x0: (N, 3) targets, inside the box.
+        owner: (m,) drone of each row, ascending; a: (m, 3); b: (m,) rows a·v ≥ b (any scale).
+        box_rot, lo, hi: (N, 3, 3), (N, ≥3), (N, ≥3) the hard box.
+    Returns:
+        ((N, 3) targets, (N,) bool whether a row moved the target).
+    """
+    n = x0.shape[0]
+    x = x0.copy()
+    moved = np.zeros(n, dtype=bool)
+    if owner.size == 0:
+        return x, moved
+    norm = np.sqrt(np.einsum("mj,mj->m", a, a))
+    ok = norm > 1e-12
+    a_u = np.where(ok[:, None], a / np.where(ok, norm, 1.0)[:, None], 0.0)
+    b_u = np.where(ok, b / np.where(ok, norm, 1.0), -np.inf)
+    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+    seg_owner = owner[starts]
+    active = np.full((n, rounds), -1, dtype=np.int64)
+    count = np.zeros(n, dtype=np.int64)
+    lo3, hi3 = lo[:, :3], hi[:, :3]
+    for _ in range(rounds):
+        res = b_u - np.einsum("mj,mj->m", a_u, np.take(x, owner, axis=0))
+        res[np.isnan(res)] = -np.inf  # (every segment must find its worst row below)
+        worst = np.maximum.reduceat(res, starts)
+        need = worst > tol
+        if not need.any():
+            break
+        # first row of each drone reaching its worst residual
+        hit = np.flatnonzero(res == np.repeat(worst, np.diff(np.r_[starts, owner.size])))
+        first = hit[np.r_[True, owner[hit[1:]] != owner[hit[:-1]]]]
+        drones = seg_owner[need]
+        rows_new = first[need]
+        room = count[drones] < rounds
+        drones, rows_new = drones[room], rows_new[room]
+        if drones.size == 0:
+            break
+        active[drones, count[drones]] = rows_new
+        count[drones] += 1
+        moved[drones] = True
+        x[drones] = _project_active(x0[drones], active[drones], count[drones], a_u, b_u)
+        x[drones] = _clip_to_box(x[drones], box_rot[drones], lo3[drones], hi3[drones])
+        # drop rows whose multiplier turned negative (they no longer hold x back)
+        active[drones], count[drones] = _prune_active(x0[drones], active[drones], count[drones], a_u, b_u)
+    return x, moved
+
+
+def _solve_active(x0, act, k, a_u, b_u):
+    """λ and the projection of x0 onto the planes of the first k rows of ``act`` (all with one k)."""
+    A = a_u[act[:, :k]]  # (d, k, 3)
+    c = b_u[act[:, :k]] - np.einsum("dkj,dj->dk", A, x0)
+    G = np.einsum("dkj,dlj->dkl", A, A) + 1e-12 * np.eye(k)  # (parallel rows stay solvable)
+    lam = np.linalg.solve(G, c[..., None])[..., 0]
+    return lam, x0 + np.einsum("dk,dkj->dj", lam, A)
+
+
+def _project_active(x0, act, count, a_u, b_u):
+    out = x0.copy()
+    for k in np.unique(count):
+        sel = np.flatnonzero(count == k)
+        lam, x = _solve_active(x0[sel], act[sel], int(k), a_u, b_u)
+        neg = (lam < 0).any(axis=1)
+        if neg.any() and k > 1:
+            # the point on the planes pulls x0 towards a row it would rather leave: drop that row
+            sub = sel[neg]
+            act2, cnt2 = _drop_most_negative(act[sub], lam[neg], int(k))
+            x[neg] = _project_active(x0[sub], act2, cnt2, a_u, b_u)
+        out[sel] = x
+    return out
+
+
+def _drop_most_negative(act, lam, k):
+    drop = np.argmin(lam, axis=1)
+    keep = np.ones((act.shape[0], k), dtype=bool)
+    keep[np.arange(act.shape[0]), drop] = False
+    act2 = np.full_like(act, -1)
+    act2[:, : k - 1] = act[:, :k][keep].reshape(act.shape[0], k - 1)
+    return act2, np.full(act.shape[0], k - 1)
+
+
+def _prune_active(x0, act, count, a_u, b_u):
+    act = act.copy()
+    count = count.copy()
+    for k in np.unique(count):
+        if k < 2:
+            continue
+        sel = np.flatnonzero(count == k)
+        lam, _ = _solve_active(x0[sel], act[sel], int(k), a_u, b_u)
+        neg = (lam < 0).any(axis=1)
+        if neg.any():
+            act2, cnt2 = _drop_most_negative(act[sel[neg]], lam[neg], int(k))
+            act[sel[neg]] = act2
+            count[sel[neg]] = cnt2
+    return act, count

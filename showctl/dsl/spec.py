@@ -68,7 +68,10 @@ class StageSpec(Strict):
     """How the controllers use the velocities the drones share: ``static`` = the paper (positions
     only), ``relative`` (showctl's default) or ``reciprocal`` (each takes half, as ORCA)."""
     sidestep: bool | None = None
-    """The right-hand sidestep that resolves head-on meetings (default on; off = the paper)."""
+    """The right-hand sidestep that resolves head-on meetings and the slide round a blocking peer
+    (default on; off = the paper's tracking target)."""
+    braking_lag: bool | None = None
+    """The braking bound counts the closed loop's lag (default on; off = the paper's bound)."""
     avoidance: Literal["none", "orca"] | None = None
     """Time-horizon avoidance rows (``orca``, showctl's default) or none (the paper)."""
     ground_z: Coord = 0.0
@@ -94,6 +97,7 @@ class StageSpec(Strict):
                 floor_release_height_m=self.floor_release_height,
                 peer_model=self.peer_model,
                 sidestep=self.sidestep,
+                braking_lag=self.braking_lag,
                 avoidance=self.avoidance,
             )
         except ValidationError as exc:

@@ -133,6 +133,15 @@ def test_overlapping_pair_only_stops_closing():
     np.testing.assert_allclose(np.array([0.4, 0.1, 0]) + u[0], [-0.1, 0.1, 0.0])
 
 
+def test_overlapping_pair_already_opening_is_left_alone():
+    # 0.9 m apart (R 1 m) opening at 0.3 m/s: the boundary is opening at (R − d)/1 s = 0.1 m/s, so
+    # depth −0.2 (the row holds at the present velocity). It used to ask 0.1 on top of the 0.3,
+    # tick after tick, and a formation held inside R drifted apart.
+    n, u, depth = rows.orca_planes(np.array([[0.9, 0, 0]]), np.array([[-0.3, 0, 0]]), 1.0, TAU)
+    assert depth[0] == pytest.approx(-0.2)
+    np.testing.assert_allclose(np.array([-0.3, 0, 0]) + u[0], [-0.1, 0, 0])
+
+
 def test_pair_inside_the_radius_is_not_sidestepped():
     # a formation at d_safe spacing, hovering, inside the avoidance radius (d_safe + margin): the
     # rows ask it to open up to the radius, but no sidestep moves the target (it made such pairs
@@ -149,8 +158,15 @@ def test_pair_inside_the_radius_is_not_sidestepped():
     owner = np.repeat(np.arange(2), np.diff(batch.soft_offsets))
     np.testing.assert_allclose(batch.soft_a[av & (owner == 0)][0] / np.linalg.norm(batch.soft_a[av & (owner == 0)][0]),
                                [-1.0, 0, 0])
-    # the target is what it is without avoidance (only the safe-distance rows' own sidestep)
+    # no sideways move: the target only slides onto the rows, opening the pair along x at half of
+    # (R − d)/1 s each (ρ = ½)
     plain, _, _ = build_batch(inp, cfg.model_copy(update={"avoidance": "none"}))
+    np.testing.assert_allclose(batch.v_pid[:, 1:], plain.v_pid[:, 1:])
+    np.testing.assert_allclose(batch.v_pid[:, 0], [-0.075, 0.075], atol=1e-9)
+    # without the slide the target is what it is without avoidance (the safe-distance rows' own sidestep)
+    no_slide = cfg.model_copy(update={"slide": False})
+    batch, _, _ = build_batch(inp, no_slide)
+    plain, _, _ = build_batch(inp, no_slide.model_copy(update={"avoidance": "none"}))
     np.testing.assert_allclose(batch.v_pid, plain.v_pid)
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from showctl.bench.safety import run_lp
+from showctl.bench.safety import controllers, run_lp
 from showctl.control import ControllerConfig
 from showctl.scenarios.library import antipodal_swap, failed_drone_in_path, line_flying_together
 
@@ -17,16 +17,21 @@ def swap8():
     return antipodal_swap(8, 6.0, 8.0, name="swap8")
 
 
-PAPER = dict(peer_model="static", sidestep_gain=0.0, avoidance="none", avoidance_sidestep_gain=0.0,
-             cap_target_speed=False)
+def _paper(sc, **upd):
+    """The bench's paper controller (feed-forward kept, as in `showctl bench safety`)."""
+    return controllers(_cfg(sc))["paper"].model_copy(update=upd)
 
 
 def test_paper_controller_freezes_in_the_swap(swap8):
     # the known limit of the paper's model at its a_max 0.2: head-on drones stop (nothing pushes
     # sideways, and the rows' braking budget keeps them far apart)
-    r = run_lp(swap8, _cfg(swap8, a_max_mps2=(0.2, 0.2, 0.2), **PAPER), "paper")
+    r = run_lp(swap8, _paper(swap8, a_max_mps2=(0.2, 0.2, 0.2)), "paper")
     assert r.arrived_share <= 0.25
-    assert r.hard_violations == 0
+    # its rows bound the *command*; the closed loop lags it and the ring closed to 0.76–0.80 m
+    # (seeds 0, 1). With the lag distance in the bound the same rows hold: 0.98 m, still frozen.
+    lagged = run_lp(swap8, _paper(swap8, a_max_mps2=(0.2, 0.2, 0.2), lag_in_bound=True), "paper+lag")
+    assert lagged.arrived_share <= 0.25
+    assert lagged.hard_violations == 0 and lagged.min_separation_m >= 0.95
 
 
 def test_default_controller_resolves_the_swap(swap8):
@@ -38,10 +43,11 @@ def test_default_controller_resolves_the_swap(swap8):
 
 def test_line_flies_along_itself_at_2mps():
     sc = line_flying_together()
-    paper = run_lp(sc, _cfg(sc, a_max_mps2=(0.2, 0.2, 0.2), **PAPER), "paper")
+    paper = run_lp(sc, _paper(sc, a_max_mps2=(0.2, 0.2, 0.2)), "paper")
     ours = run_lp(sc, _cfg(sc), "showctl")
     assert paper.tracking_rms_m > 2.0  # throttled by the static-peer view
-    assert ours.tracking_rms_m < 0.2
+    assert ours.tracking_rms_m < 0.1
+    assert ours.tracking_max_m < 0.2  # the issue's bound, in the speed ramps too (0.15 m measured)
     assert ours.arrived_share == 1.0
     assert ours.min_separation_m >= 1.0 and ours.hard_violations == 0
     assert ours.peak_speed_mps < 3.0
@@ -57,14 +63,16 @@ def test_default_controller_resolves_the_24_drone_swap():
     assert r.hard_violations == 0
 
 
-def test_100_drone_swap_stays_clear():
-    # 100 drones on a 20 m circle (the issue's largest swap): no hard violation, nearly all arrive;
-    # the bounds hold what docs/safety.md measured for seed 0 (0.92 m, 100 %) with a little room
+def test_100_drone_swap_meets_the_targets():
+    # 100 drones on a 20 m circle (the issue's largest swap): every drone arrives within 2× nominal
+    # and the closest pair keeps 0.95 d_safe (docs/safety.md: 1.03–1.07 m over seeds 0–7). Before
+    # the slide target the last drones waited outside the goal ring; before the lag distance the
+    # crush came to 0.85 m.
     sc = antipodal_swap(100, 20.0, 16.0, name="swap100")
     r = run_lp(sc, _cfg(sc), "showctl")
     assert r.hard_violations == 0
-    assert r.min_separation_m >= 0.9
-    assert r.arrived_share >= 0.97
+    assert r.min_separation_m >= 0.95
+    assert r.arrived_share == 1.0
 
 
 def test_drones_go_round_a_failed_drone():

@@ -120,7 +120,8 @@ def test_proof_matches_the_closed_form_minimum_of_linear_motion(p, v, miss):
     if exact < 1.1 - 1e-6:
         assert res.exact
         assert res.min_distance_m == pytest.approx(exact, abs=1e-6)
-        assert bool(res.events) == (exact < 0.8)
+        if abs(exact - 0.8) > 1e-9:  # (exactly at the limit, rounding decides either way)
+            assert bool(res.events) == (exact < 0.8)
     else:
         assert res.min_distance_m <= exact + 1e-9
         assert not res.events
