@@ -198,15 +198,6 @@ def _peer_estimates(inputs: ControlInputs, config: ControllerConfig) -> np.ndarr
     return np.where(fresh[:, None], v, 0.0)
 
 
-def _max_peer_speed(shared) -> float:
-    """The fastest shared velocity estimate (m/s; 0 if none)."""
-    if shared.velocities_mps is None or shared.n == 0:
-        return 0.0
-    sp = np.sqrt(np.einsum("mj,mj->m", shared.velocities_mps, shared.velocities_mps))
-    sp = sp[np.isfinite(sp)]
-    return float(sp.max()) if sp.size else 0.0
-
-
 def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: np.ndarray,
                          peer_velocities=None) -> np.ndarray:
     """(N, 3) each drone's velocity as its peers see it: its own fresh shared intent, else v_e
@@ -547,6 +538,10 @@ def build_batch(
     a_max = np.asarray(config.a_max_mps2, dtype=float)
     own_pos = pose[:, :3]
     lag_h, lag_v = _response_lags(config)
+    peer_est = peer_est_speed = None  # the peers' velocity estimates for the lag distance, once
+    if config.lag_in_bound and config.safety_model == "velocity":
+        peer_est = _peer_estimates(inputs, config)
+        peer_est_speed = np.sqrt(np.einsum("mj,mj->m", peer_est, peer_est))
     # Farthest any feasible v can move along any direction: a bound for exact pruning.
     vcap = np.sqrt((np.maximum(np.abs(lo[:, :3]), np.abs(hi[:, :3])) ** 2).sum(axis=1))
     speed = vcap if speed_bound_mps is None else np.minimum(vcap, speed_bound_mps)
@@ -576,9 +571,9 @@ def build_batch(
                     closing = 2 * speed + np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3])) + vj_max
             s_eff = closing + a_max.sum() * config.dt_s
             radius = d_reach + s_eff**2 / (2 * a_max.min()) + s_eff * config.reaction_time_s
-            if config.lag_in_bound:  # the gap is taken less T·c_e, c_e ≤ ‖v_e‖ + max‖v_j‖
+            if peer_est is not None:  # the gap is taken less T·c_e, c_e ≤ ‖v_e‖ + max‖v_j‖
                 radius = radius + max(lag_h, lag_v) * (np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3]))
-                                                       + _max_peer_speed(shared))
+                                                       + (float(peer_est_speed.max()) if shared.n else 0.0))
         else:
             radius = d_reach + speed * config.dt_s
         radius = radius + 1e-6
@@ -586,11 +581,10 @@ def build_batch(
         radius = np.full(n, np.inf)
     def prefilter():
         lag_own = lag_peer = None
-        if config.lag_in_bound:
+        if peer_est is not None:
             t_max = max(lag_h, lag_v)
             lag_own = t_max * np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3]))
-            est = _peer_estimates(inputs, config)
-            lag_peer = t_max * np.sqrt(np.einsum("mj,mj->m", est, est))
+            lag_peer = t_max * peer_est_speed
         return _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude",
                                lag_own, lag_peer)
 
@@ -603,8 +597,8 @@ def build_batch(
         d_safe = config.d_safe_m + (0.0 if shared.margin_m is None else shared.margin_m[j])
         if config.safety_model == "velocity":
             dist_b = dist
-            if config.lag_in_bound:
-                lag = rows.lag_distance(normals, np.take(vel[:, :3], i, axis=0), _peer_estimates(inputs, config)[j],
+            if peer_est is not None:
+                lag = rows.lag_distance(normals, np.take(vel[:, :3], i, axis=0), np.take(peer_est, j, axis=0),
                                         rows.response_lag(normals, lag_h, lag_v))
                 dist_b = rows.lag_reduced_distance(dist, d_safe, lag)
             a, b = rows.safe_distance_velocity_rows(normals, dist_b, d_safe, a_max, p.kp_push_per_s, config.dt_s,
@@ -629,7 +623,12 @@ def build_batch(
         if shared.velocities_mps is None:  # (_peer_velocities: no peer is fresh)
             parts_free.append(np.zeros(i.size))
         else:
-            parts_free.append(np.where(peer_vel[1][j], np.inf, 0.0))
+            # the side rule of the avoidance rows: free against a silent peer, by the target's lean
+            # against one that stands still (a settled drone: "always right" pushed a drone
+            # slotting into the 100-drone swap's goal ring into the next one, seed 2)
+            vj = np.take(peer_vel[0], j, axis=0)
+            still = np.einsum("mj,mj->m", vj, vj) < STILL_MPS**2
+            parts_free.append(np.where(np.take(peer_vel[1], j), np.where(still, STILL_LEAN, np.inf), 0.0))
         parts_bside.append(b)
 
     if config.avoidance == "orca" and shared.n:

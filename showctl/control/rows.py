@@ -502,8 +502,9 @@ def orca_planes(
 
 def _clip_to_box(v: np.ndarray, box_rot: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(n, 3) v brought into the hard box lo ≤ B v ≤ hi (B orthonormal, so Bᵀ undoes it)."""
-    w = np.einsum("nkj,nj->nk", box_rot, v)
-    return np.einsum("nkj,nk->nj", box_rot, np.clip(w, lo, hi))
+    w = np.matmul(box_rot, v[:, :, None])
+    np.clip(w, lo[:, :, None], hi[:, :, None], out=w)
+    return np.matmul(box_rot.transpose(0, 2, 1), w)[:, :, 0]
 
 
 SLIDE_ROUNDS = 3
@@ -524,7 +525,9 @@ def slide_target(
     Each round adds the row the current point violates most (by distance, b − a·v over ‖a‖),
     projects x0 onto the planes of the active rows (dropping one whose multiplier turns negative),
     and brings the point into the hard box. Every point tested lies in the box, where rows that
-    exact pruning drops hold, so the result does not depend on pruning.
+    exact pruning drops hold, so the result does not depend on pruning. Exact for up to two rows
+    in a box that does not clip (tests/control/test_slide.py); with more it is the usual
+    active-set approximation after ``rounds`` rounds.
 
     Args:
         x0: (N, 3) targets, inside the box.
@@ -540,61 +543,98 @@ def slide_target(
         return x, moved
     norm = np.sqrt(np.einsum("mj,mj->m", a, a))
     ok = norm > 1e-12
-    a_u = np.where(ok[:, None], a / np.where(ok, norm, 1.0)[:, None], 0.0)
-    b_u = np.where(ok, b / np.where(ok, norm, 1.0), -np.inf)
-    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-    seg_owner = owner[starts]
+    inv = np.where(ok, 1.0 / np.where(ok, norm, 1.0), 0.0)
+    b_u = np.where(ok, b * inv, -np.inf)
+    unit = _UnitRows(a, inv)
     active = np.full((n, rounds), -1, dtype=np.int64)
     count = np.zeros(n, dtype=np.int64)
     lo3, hi3 = lo[:, :3], hi[:, :3]
-    for _ in range(rounds):
-        res = b_u - np.einsum("mj,mj->m", a_u, np.take(x, owner, axis=0))
-        res[np.isnan(res)] = -np.inf  # (every segment must find its worst row below)
+    # A row's residual at x exceeds its residual r0 at x0 by at most ‖x − x0‖ (a_u is unit): later
+    # rounds look only at rows of moving drones that the distance moved so far can have reached.
+    r0 = b_u - np.einsum("mj,mj->m", a, np.take(x0, owner, axis=0)) * inv
+    r0[np.isnan(r0)] = -np.inf  # (every segment must find its worst row below)
+    rows_idx = np.arange(owner.size)
+    own, res = owner, r0
+    for k in range(rounds):
+        if k:
+            step = x - x0
+            dist = np.sqrt((step * step).sum(axis=1))
+            dist[~going] = -np.inf
+            keep = np.flatnonzero(r0 + np.take(dist, owner) > tol)
+            if keep.size == 0:
+                break
+            rows_idx, own = keep, np.take(owner, keep)
+            res = np.take(b_u, keep) - np.einsum("mj,mj->m", np.take(a, keep, axis=0),
+                                                 np.take(x, own, axis=0)) * np.take(inv, keep)
+            res[np.isnan(res)] = -np.inf
+        change = np.empty(own.size, dtype=bool)
+        change[0] = True
+        np.not_equal(own[1:], own[:-1], out=change[1:])
+        starts = np.flatnonzero(change)
         worst = np.maximum.reduceat(res, starts)
         need = worst > tol
         if not need.any():
             break
-        # first row of each drone reaching its worst residual
-        hit = np.flatnonzero(res == np.repeat(worst, np.diff(np.r_[starts, owner.size])))
-        first = hit[np.r_[True, owner[hit[1:]] != owner[hit[:-1]]]]
-        drones = seg_owner[need]
-        rows_new = first[need]
-        room = count[drones] < rounds
-        drones, rows_new = drones[room], rows_new[room]
-        if drones.size == 0:
-            break
-        active[drones, count[drones]] = rows_new
+        seg = np.cumsum(change) - 1  # each row's segment
+        hit = np.flatnonzero(res == np.take(worst, seg))
+        head = np.empty(hit.size, dtype=bool)
+        head[0] = True
+        np.not_equal(own[hit[1:]], own[hit[:-1]], out=head[1:])
+        first = hit[head]  # first row at each drone's worst
+        drones = own[starts[need]]
+        going = np.zeros(n, dtype=bool)
+        going[drones] = True
+        active[drones, count[drones]] = rows_idx[first[need]]
         count[drones] += 1
         moved[drones] = True
-        x[drones] = _project_active(x0[drones], active[drones], count[drones], a_u, b_u)
-        x[drones] = _clip_to_box(x[drones], box_rot[drones], lo3[drones], hi3[drones])
-        # drop rows whose multiplier turned negative (they no longer hold x back)
-        active[drones], count[drones] = _prune_active(x0[drones], active[drones], count[drones], a_u, b_u)
+        xd, active[drones], count[drones] = _project_active(x0[drones], active[drones], count[drones], unit, b_u)
+        x[drones] = _clip_to_box(xd, box_rot[drones], lo3[drones], hi3[drones])
     return x, moved
+
+
+class _UnitRows:
+    """a/‖a‖ gathered on demand (only the active rows are ever needed)."""
+
+    def __init__(self, a, inv):
+        self.a, self.inv = a, inv
+
+    def __getitem__(self, idx):
+        return self.a[idx] * self.inv[idx][..., None]
 
 
 def _solve_active(x0, act, k, a_u, b_u):
     """λ and the projection of x0 onto the planes of the first k rows of ``act`` (all with one k)."""
     A = a_u[act[:, :k]]  # (d, k, 3)
     c = b_u[act[:, :k]] - np.einsum("dkj,dj->dk", A, x0)
-    G = np.einsum("dkj,dlj->dkl", A, A) + 1e-12 * np.eye(k)  # (parallel rows stay solvable)
-    lam = np.linalg.solve(G, c[..., None])[..., 0]
+    if k == 1:
+        lam = c
+    else:
+        G = np.einsum("dkj,dlj->dkl", A, A) + 1e-12 * np.eye(k)  # (parallel rows stay solvable)
+        lam = np.linalg.solve(G, c[..., None])[..., 0]
     return lam, x0 + np.einsum("dk,dkj->dj", lam, A)
 
 
 def _project_active(x0, act, count, a_u, b_u):
+    """Projections of x0 (d, 3) onto each drone's active planes; a row whose multiplier is negative
+    (the point would pull x0 towards a row it would rather leave) is dropped, one at a time.
+    Returns the points and the active sets and counts after the drops."""
     out = x0.copy()
-    for k in np.unique(count):
-        sel = np.flatnonzero(count == k)
+    act = act.copy()
+    count = count.copy()
+    top = int(count.max()) if count.size else 0
+    for k in range(top, 0, -1):
+        sel = np.flatnonzero(count == k) if top > 1 else np.arange(count.size)
+        if sel.size == 0:
+            continue
         lam, x = _solve_active(x0[sel], act[sel], int(k), a_u, b_u)
         neg = (lam < 0).any(axis=1)
         if neg.any() and k > 1:
-            # the point on the planes pulls x0 towards a row it would rather leave: drop that row
             sub = sel[neg]
             act2, cnt2 = _drop_most_negative(act[sub], lam[neg], int(k))
-            x[neg] = _project_active(x0[sub], act2, cnt2, a_u, b_u)
+            x[neg], act2, cnt2 = _project_active(x0[sub], act2, cnt2, a_u, b_u)
+            act[sub], count[sub] = act2, cnt2
         out[sel] = x
-    return out
+    return out, act, count
 
 
 def _drop_most_negative(act, lam, k):
@@ -604,19 +644,3 @@ def _drop_most_negative(act, lam, k):
     act2 = np.full_like(act, -1)
     act2[:, : k - 1] = act[:, :k][keep].reshape(act.shape[0], k - 1)
     return act2, np.full(act.shape[0], k - 1)
-
-
-def _prune_active(x0, act, count, a_u, b_u):
-    act = act.copy()
-    count = count.copy()
-    for k in np.unique(count):
-        if k < 2:
-            continue
-        sel = np.flatnonzero(count == k)
-        lam, _ = _solve_active(x0[sel], act[sel], int(k), a_u, b_u)
-        neg = (lam < 0).any(axis=1)
-        if neg.any():
-            act2, cnt2 = _drop_most_negative(act[sel[neg]], lam[neg], int(k))
-            act[sel[neg]] = act2
-            count[sel[neg]] = cnt2
-    return act, count

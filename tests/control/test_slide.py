@@ -114,37 +114,31 @@ def test_many_drones_at_once_equal_one_at_a_time():
         assert moved[k] == mk[0]
 
 
-def _stalled_drone():
-    # The end of the 100-drone swap (seed 0, reciprocal peers, t = 35 s), to the cm: a drone 1.15 m
-    # outside a settled peer that stands almost straight between it and its goal, settled peers on
-    # the ring beside it.
-    pos = np.array([[0.0, 0.0, 2.0], [-3.56, 1.73, 2.0], [-2.33, 1.45, 2.0], [0.16, 1.15, 2.0],
-                    [1.42, 1.1, 2.0], [2.67, 1.14, 2.0], [3.92, 1.26, 2.0]])
-    n = pos.shape[0]
-    goal = pos.copy()
-    goal[0, :2] = (-1.09, 1.26)
-    zeros = np.zeros((n, 3))
-    shared = SharedStates(np.arange(n), pos, np.zeros(n), velocities_mps=zeros, intents_mps=zeros)
-    pose = np.column_stack([pos, np.zeros(n)])
-    dpose = np.column_stack([goal, np.zeros(n)])
-    return ControlInputs(0.0, np.arange(n), pose, np.zeros((n, 4)), np.zeros(n), dpose, np.zeros((n, 4)), shared)
-
-
 def test_a_drone_blocked_almost_straight_ahead_slides_round_the_peer():
-    cfg = ControllerConfig(d_safe_m=1.0, a_max_mps2=(1.0, 1.0, 1.0), fence=None, peer_model="reciprocal")
-    inp = _stalled_drone()
-    goal_dir = inp.desired_pose[0, :2] / np.linalg.norm(inp.desired_pose[0, :2])
+    # A settled peer 1.16 m ahead, 10° to the right of the goal: its rows leave only velocities
+    # along its tangent, (−0.985, 0.17) per m/s. L1 tracking pays the sideways 0.985 in full for the
+    # forward 0.17 and stands still; the slide's target is ORCA's choice. (The right-hand rule off,
+    # to see the slide alone.)
+    pos = np.array([[0.0, 0.0, 2.0], [0.2, 1.15, 2.0]])
+    goal = pos.copy()
+    goal[0, :2] = (0.0, 2.5)
+    zeros = np.zeros((2, 3))
+    shared = SharedStates(np.arange(2), pos, np.zeros(2), velocities_mps=zeros, intents_mps=zeros)
+    pose = np.column_stack([pos, np.zeros(2)])
+    inp = ControlInputs(0.0, np.arange(2), pose, np.zeros((2, 4)), np.zeros(2), np.column_stack([goal, np.zeros(2)]),
+                        np.zeros((2, 4)), shared)
+    cfg = ControllerConfig(d_safe_m=1.0, a_max_mps2=(1.0, 1.0, 1.0), fence=None,
+                           sidestep_gain=0.0, avoidance_sidestep_gain=0.0)
     stuck = LPController(cfg.model_copy(update={"slide": False}), "highs").step(inp).velocity[0, :2]
     r = LPController(cfg, "highs").step(inp)
     free = r.velocity[0, :2]
-    # L1 tracking pays no sideways m/s for a fraction forward: it stood there for 20 s
-    assert abs(stuck @ goal_dir) < 0.01
-    assert free @ goal_dir > 0.1
-    assert free[0] < -0.1  # round the peer's left, towards the free slot
+    assert np.linalg.norm(stuck) < 0.01
+    assert free[1] > 0.02 and free[0] < -0.1  # along the tangent, on the side away from the peer
     # only the target moved: the slid velocity keeps to the avoidance rows
     b = r.batch
     s0, s1 = b.soft_offsets[0], b.soft_offsets[1]
     av = b.soft_kind[s0:s1] == int(Active.AVOID)
+    assert av.any()
     assert np.all(b.soft_a[s0:s1][av] @ r.velocity[0, :3] >= b.soft_b[s0:s1][av] - 1e-9)
 
 
@@ -198,3 +192,25 @@ def test_fence_braking_bound_counts_the_lag(lag):
     v_next = math.sqrt(2.0 * (3.0 - (T * 2.0 if lag else 0.0))) - cfg.dt_s
     assert fence.sum() == 1
     assert batch.soft_b[fence][0] == pytest.approx(-v_next)
+
+
+def test_safe_distance_sidestep_passes_a_settled_peer_on_the_side_the_target_leans_to():
+    # 100-drone swap, seed 2, t = 30 s: a drone outside the goal ring must pass a settled peer that
+    # stands 1.15 m ahead and to its right (its goal lies beyond, leaning left); another settled
+    # peer stands on its right. "Always right" on the safe-distance rows pushed it into that one.
+    pos = np.array([[0.0, 0, 2], [-0.59, -0.98, 2], [-1.13, 0.24, 2]])
+    n = pos.shape[0]
+    goal = pos.copy()
+    goal[0, :2] = (-0.08, -2.08)
+    zeros = np.zeros((n, 3))
+    shared = SharedStates(np.arange(n), pos, np.zeros(n), velocities_mps=zeros, intents_mps=zeros)
+    pose = np.column_stack([pos, np.zeros(n)])
+    inp = ControlInputs(0.0, np.arange(n), pose, np.zeros((n, 4)), np.zeros(n), np.column_stack([goal, np.zeros(n)]),
+                        np.zeros((n, 4)), shared)
+    cfg = ControllerConfig(d_safe_m=1.0, a_max_mps2=(1.0, 1.0, 1.0), fence=None, avoidance="none", slide=False)
+    side, _, _ = build_batch(inp, cfg)
+    plain, _, _ = build_batch(inp, cfg.model_copy(update={"sidestep_gain": 0.0}))
+    # facing the peer at (−0.51, −0.86), its left is (0.86, −0.51): +x, away from the other peer
+    assert side.v_pid[0, 0] > plain.v_pid[0, 0] + 0.1
+    r = LPController(cfg.model_copy(update={"slide": True}), "highs").step(inp)
+    assert r.velocity[0, 0] > 0.1 and r.velocity[0, 1] < -0.05  # round the peer towards the goal

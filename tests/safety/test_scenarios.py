@@ -65,7 +65,7 @@ def test_default_controller_resolves_the_24_drone_swap():
 
 def test_100_drone_swap_meets_the_targets():
     # 100 drones on a 20 m circle (the largest swap): every drone arrives within 2× nominal
-    # and the closest pair keeps 0.95 d_safe (docs/safety.md: 1.03–1.07 m over seeds 0–7). Before
+    # and the closest pair keeps 0.95 d_safe (docs/safety.md: 0.97–1.05 m over seeds 0–11). Before
     # the slide target the last drones waited outside the goal ring; before the lag distance the
     # crush came to 0.85 m.
     sc = antipodal_swap(100, 20.0, 16.0, name="swap100")
