@@ -187,15 +187,18 @@ def _response_lags(config: ControllerConfig) -> tuple[float, float]:
     return 1.0 / p.ka_accel_per_s + p.attitude_lag_s, p.vertical_lag_s
 
 
-def _peer_estimates(inputs: ControlInputs, config: ControllerConfig) -> np.ndarray:
-    """(M, 3) each peer's shared velocity *estimate* (not its intent) where fresh and finite, else 0
-    (for the lag distance: how fast the pair closes now)."""
+def _peer_estimates(inputs: ControlInputs, config: ControllerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The peers' shared velocity *estimates* (not their intents), for the lag distance: how fast
+    a pair closes now. Returns (M, 3) the estimates as shared, (M,) bool fresh and finite, (M,)
+    their speeds (0 where not fresh); a peer that shares none counts as standing still."""
     shared = inputs.shared
     if shared.velocities_mps is None:
-        return np.zeros((shared.n, 3))
+        return np.zeros((shared.n, 3)), np.zeros(shared.n, dtype=bool), np.zeros(shared.n)
     v = shared.velocities_mps
-    fresh = ((inputs.t_s - shared.stamps_s) <= config.localization_timeout_s) & np.isfinite(v).all(axis=1)
-    return np.where(fresh[:, None], v, 0.0)
+    with np.errstate(invalid="ignore"):
+        speed = np.sqrt(np.einsum("mj,mj->m", v, v))
+        ok = ((inputs.t_s - shared.stamps_s) <= config.localization_timeout_s) & np.isfinite(speed)
+    return v, ok, np.where(ok, speed, 0.0)
 
 
 def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: np.ndarray,
@@ -538,10 +541,10 @@ def build_batch(
     a_max = np.asarray(config.a_max_mps2, dtype=float)
     own_pos = pose[:, :3]
     lag_h, lag_v = _response_lags(config)
-    peer_est = peer_est_speed = None  # the peers' velocity estimates for the lag distance, once
+    peer_est = None  # the peers' velocity estimates for the lag distance, once per build
     if config.lag_in_bound and config.safety_model == "velocity":
-        peer_est = _peer_estimates(inputs, config)
-        peer_est_speed = np.sqrt(np.einsum("mj,mj->m", peer_est, peer_est))
+        peer_est, peer_est_ok, peer_est_speed = _peer_estimates(inputs, config)
+        own_speed = np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3]))
     # Farthest any feasible v can move along any direction: a bound for exact pruning.
     vcap = np.sqrt((np.maximum(np.abs(lo[:, :3]), np.abs(hi[:, :3])) ** 2).sum(axis=1))
     speed = vcap if speed_bound_mps is None else np.minimum(vcap, speed_bound_mps)
@@ -572,8 +575,7 @@ def build_batch(
             s_eff = closing + a_max.sum() * config.dt_s
             radius = d_reach + s_eff**2 / (2 * a_max.min()) + s_eff * config.reaction_time_s
             if peer_est is not None:  # the gap is taken less T·c_e, c_e ≤ ‖v_e‖ + max‖v_j‖
-                radius = radius + max(lag_h, lag_v) * (np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3]))
-                                                       + (float(peer_est_speed.max()) if shared.n else 0.0))
+                radius = radius + max(lag_h, lag_v) * (own_speed + (float(peer_est_speed.max()) if shared.n else 0.0))
         else:
             radius = d_reach + speed * config.dt_s
         radius = radius + 1e-6
@@ -583,7 +585,7 @@ def build_batch(
         lag_own = lag_peer = None
         if peer_est is not None:
             t_max = max(lag_h, lag_v)
-            lag_own = t_max * np.sqrt(np.einsum("nj,nj->n", vel[:, :3], vel[:, :3]))
+            lag_own = t_max * own_speed
             lag_peer = t_max * peer_est_speed
         return _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude",
                                lag_own, lag_peer)
@@ -598,7 +600,9 @@ def build_batch(
         if config.safety_model == "velocity":
             dist_b = dist
             if peer_est is not None:
-                lag = rows.lag_distance(normals, np.take(vel[:, :3], i, axis=0), np.take(peer_est, j, axis=0),
+                v_j = np.take(peer_est, j, axis=0)
+                v_j[~np.take(peer_est_ok, j)] = 0.0
+                lag = rows.lag_distance(normals, np.take(vel[:, :3], i, axis=0), v_j,
                                         rows.response_lag(normals, lag_h, lag_v))
                 dist_b = rows.lag_reduced_distance(dist, d_safe, lag)
             a, b = rows.safe_distance_velocity_rows(normals, dist_b, d_safe, a_max, p.kp_push_per_s, config.dt_s,
