@@ -10,7 +10,9 @@ stage:
   min_separation: 0.8
   inflation: 0.3
   safety_model: velocity
-  a_max: 0.2
+  a_max: 1.0                    # m/s² of braking the safe-distance rows count on: 30 % of the
+                                # bebop2's tilt-limited 3.4 (at the paper's 0.2 the rows throttled drones passing 1.5 m
+                                # apart: tracking 1.4 m RMS, 6.2 m max; at 1.0: 0.04 m RMS, 0.22 m max)
 fleet:
   platform: bebop2
   count: 50

@@ -9,7 +9,9 @@ stage:
   min_separation: 0.8
   inflation: 0.3
   safety_model: velocity
-  a_max: 0.2
+  a_max: 1.0                    # m/s² of braking the safe-distance rows count on: 30 % of the
+                                # bebop2's tilt-limited 3.4 (the paper used 0.2, which throttles drones
+                                # passing within a few metres of each other)
 fleet:
   platform: bebop2
   count: 500
