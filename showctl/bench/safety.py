@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from showctl.control import ControllerConfig, LPController
+from showctl.control.config import PAPER_LP
 from showctl.fleet.sim import SimFleet
 from showctl.runtime.runner import RunOptions, ShowRunner
 from showctl.scenarios.library import Scenario
@@ -160,9 +161,7 @@ def controllers(stage_config: ControllerConfig) -> dict[str, ControllerConfig]:
     """The LP controllers compared: the paper's and showctl's default (feed-forward on both, so
     that tracking compares like with like; the paper's own experiments run it off)."""
     return {
-        "paper": stage_config.model_copy(update={"peer_model": "static", "sidestep_gain": 0.0, "avoidance": "none",
-                                                 "avoidance_sidestep_gain": 0.0, "cap_target_speed": False,
-                                                 "slide": False, "lag_in_bound": False}),
+        "paper": stage_config.model_copy(update=PAPER_LP),
         "showctl": stage_config,
     }
 

@@ -13,6 +13,12 @@ from showctl.stage import Geofence, Stage
 Vec3 = tuple[float, float, float]
 
 
+PAPER_LP: dict[str, Any] = dict(peer_model="static", sidestep_gain=0.0, avoidance_sidestep_gain=0.0, avoidance="none",
+                                slide=False, lag_in_bound=False, cap_target_speed=False)
+"""The paper's LP as ControllerConfig overrides: only positions shared, none of showctl's additions
+(sidestep, avoidance rows, slide, lag distance, target cap). Feed-forward is set separately."""
+
+
 class ControllerConfig(BaseModel):
     """Parameters of the per-drone LP (lp-controller.md).
 
@@ -124,11 +130,8 @@ class ControllerConfig(BaseModel):
 
     @staticmethod
     def paper(**overrides: Any) -> ControllerConfig:
-        """The paper's controller: static peers, no sidestep, no feed-forward."""
-        base: dict[str, Any] = dict(peer_model="static", sidestep_gain=0.0, avoidance_sidestep_gain=0.0, avoidance="none",
-                                    slide=False, lag_in_bound=False,
-                                    cap_target_speed=False, feedforward=False,
-                                    accel_feedforward=False)
+        """The paper's controller: its LP (:data:`PAPER_LP`) and no feed-forward."""
+        base: dict[str, Any] = dict(PAPER_LP, feedforward=False, accel_feedforward=False)
         base.update(overrides)
         return ControllerConfig(**base)
 

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from showctl.control.config import PAPER_LP
 from showctl.compiled import CompiledShow
 from showctl.runtime.simulation import SimulationConfig, simulate_show
 from showctl.scenarios.shows import make_show
@@ -37,8 +38,10 @@ def constant_speed_line(start: np.ndarray, goal: np.ndarray, speed_mps: float, t
 # --- Fig. 6/7: safe distance -------------------------------------------------------------------
 
 FIG7_D_SAFE_M = 2.0
-PAPER_CONTROLLER = {"peer_model": "static", "sidestep_gain": 0.0, "accel_feedforward": False}
-"""The paper's LP: only positions shared, no sidestep (feed-forward is set off separately)."""
+PAPER_CONTROLLER = {**PAPER_LP, "accel_feedforward": False}
+"""The paper's LP (feed-forward is set off separately). It once named only the peer model and the
+sidestep, so the avoidance rows, and later the slide and the lag distance, crept into the
+reproduced experiments as showctl's defaults grew."""
 
 
 def fig7_show(speed_mps: float, duration_s: float = 25.0) -> CompiledShow:
