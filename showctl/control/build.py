@@ -253,11 +253,16 @@ def _avoidance_rows(inputs: ControlInputs, config: ControllerConfig, i: np.ndarr
     # row throttles a little, the sidestep turns them, the turn adds tracking error).
     inside = dist <= r
     b_side = np.where(inside, np.einsum("mj,mj->m", normals, vj), b) - config.avoidance_sidestep_deadband_mps
-    # the side is free against a silent peer; against one that stands still (no partner turning
-    # with the drone) when the target clearly leans to it
-    still = np.einsum("mj,mj->m", vj, vj) < STILL_MPS**2
-    free = np.where(~fresh_j, 0.0, np.where(still, STILL_LEAN, np.inf))
-    return i, normals * scale, b * scale, np.take(shared.ids, j), direction, free, b_side * scale
+    return i, normals * scale, b * scale, np.take(shared.ids, j), direction, _pass_side(vj, fresh_j), b_side * scale
+
+
+def _pass_side(v_peer: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+    """rows.add_sidestep's ``free_side`` per row from the peer's shared velocity (m, 3) and whether it
+    is fresh (m,): 0 against a silent peer (no partner needs to agree), STILL_LEAN against one that
+    stands still (a settled drone: pass it on the side the target leans to), inf (the right) against
+    one on the move."""
+    still = np.einsum("mj,mj->m", v_peer, v_peer) < STILL_MPS**2
+    return np.where(fresh, np.where(still, STILL_LEAN, np.inf), 0.0)
 
 
 def _unit_normals(x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -323,7 +328,7 @@ def _peer_prefilter(config: ControllerConfig, shared, own_pos, box_rot, lo, hi, 
         cols += [half[:, 2:]]
     k_lag = None
     if lag_own is not None and velocity_model:
-        k_lag = sum(c.shape[1] if c.ndim == 2 else 1 for c in cols)
+        k_lag = sum(c.shape[1] for c in cols)
         cols += [lag_own[:, None]]
     per_drone = np.ascontiguousarray(np.column_stack(cols).T)
     pos_t = [shared.positions_m[:, k] for k in range(3)]  # strided views: read once per row
@@ -624,15 +629,9 @@ def build_batch(
         parts_kind.append(np.full(i.size, int(Active.PEER)))
         parts_ref.append(shared.ids[j])
         parts_dir.append(normals)
-        if shared.velocities_mps is None:  # (_peer_velocities: no peer is fresh)
-            parts_free.append(np.zeros(i.size))
-        else:
-            # the side rule of the avoidance rows: free against a silent peer, by the target's lean
-            # against one that stands still (a settled drone: "always right" pushed a drone
-            # slotting into the 100-drone swap's goal ring into the next one, seed 2)
-            vj = np.take(peer_vel[0], j, axis=0)
-            still = np.einsum("mj,mj->m", vj, vj) < STILL_MPS**2
-            parts_free.append(np.where(np.take(peer_vel[1], j), np.where(still, STILL_LEAN, np.inf), 0.0))
+        # the avoidance rows' side rule ("always right" round a settled drone pushed a drone slotting
+        # into the 100-drone swap's goal ring into the next one, seed 2)
+        parts_free.append(_pass_side(np.take(peer_vel[0], j, axis=0), np.take(peer_vel[1], j)))
         parts_bside.append(b)
 
     if config.avoidance == "orca" and shared.n:
@@ -706,8 +705,7 @@ def build_batch(
         if owner.size and (config.sidestep_gain > 0 or (config.avoidance != "none" and config.avoidance_sidestep_gain > 0)):
             # The throttle is measured at v_pid brought into the hard box: there every pruned row is
             # satisfied, so the sidestep does not depend on pruning (exactness is kept).
-            bp = np.einsum("nkj,nj->nk", box_rot, v_pid[:, :3])
-            v_ref = np.einsum("nkj,nk->nj", box_rot, np.clip(bp, lo[:, :3], hi[:, :3]))
+            v_ref = rows.clip_to_box(v_pid[:, :3], box_rot, lo[:, :3], hi[:, :3])
             sidestep_unsure = np.linalg.norm(v_ref, axis=1) > speed + 1e-9
             peer = skind == int(Active.PEER)
             scale = 1.0 if config.safety_model == "velocity" else config.dt_s
@@ -734,7 +732,7 @@ def build_batch(
                 v_pid = _cap_horizontal(v_pid, p.max_horizontal_speed_mps)
         if config.slide and owner.size:
             # from v_pid in the hard box, where every pruned row holds (exactness is kept)
-            x0 = rows._clip_to_box(v_pid[:, :3], box_rot, lo[:, :3], hi[:, :3])
+            x0 = rows.clip_to_box(v_pid[:, :3], box_rot, lo[:, :3], hi[:, :3])
             target, moved = rows.slide_target(x0, owner, a, b, box_rot, lo, hi)
             if moved.any():
                 v_pid = v_pid.copy()

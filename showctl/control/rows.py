@@ -500,11 +500,11 @@ def orca_planes(
     return normals, depth[:, None] * normals, depth
 
 
-def _clip_to_box(v: np.ndarray, box_rot: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(n, 3) v brought into the hard box lo ≤ B v ≤ hi (B orthonormal, so Bᵀ undoes it)."""
-    w = np.matmul(box_rot, v[:, :, None])
-    np.clip(w, lo[:, :, None], hi[:, :, None], out=w)
-    return np.matmul(box_rot.transpose(0, 2, 1), w)[:, :, 0]
+def clip_to_box(v: np.ndarray, box_rot: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n, 3) v brought into the hard box lo ≤ B v ≤ hi (B orthonormal, so Bᵀ undoes it); where the
+    sidestep measures throttles and the slide starts (every pruned row holds there)."""
+    bp = np.einsum("nkj,nj->nk", box_rot, v)
+    return np.einsum("nkj,nk->nj", box_rot, np.clip(bp, lo, hi))
 
 
 SLIDE_ROUNDS = 3
@@ -588,7 +588,7 @@ def slide_target(
         count[drones] += 1
         moved[drones] = True
         xd, active[drones], count[drones] = _project_active(x0[drones], active[drones], count[drones], unit, b_u)
-        x[drones] = _clip_to_box(xd, box_rot[drones], lo3[drones], hi3[drones])
+        x[drones] = clip_to_box(xd, box_rot[drones], lo3[drones], hi3[drones])
     return x, moved
 
 

@@ -34,13 +34,6 @@ def test_paper_controller_freezes_in_the_swap(swap8):
     assert lagged.hard_violations == 0 and lagged.min_separation_m >= 0.95
 
 
-def test_default_controller_resolves_the_swap(swap8):
-    r = run_lp(swap8, _cfg(swap8), "showctl")
-    assert r.arrived_share == 1.0
-    assert r.min_separation_m >= 0.95  # 0.95 d_safe
-    assert r.hard_violations == 0
-
-
 def test_line_flies_along_itself_at_2mps():
     sc = line_flying_together()
     paper = run_lp(sc, _paper(sc, a_max_mps2=(0.2, 0.2, 0.2)), "paper")
@@ -53,26 +46,19 @@ def test_line_flies_along_itself_at_2mps():
     assert ours.peak_speed_mps < 3.0
 
 
-def test_default_controller_resolves_the_24_drone_swap():
-    # 24 drones on a 6 m circle all meet in the middle: the avoidance rows and the right-hand rule
-    # turn the crush into a roundabout (without them 4 % arrived in time)
-    sc = antipodal_swap(24, 6.0, 8.0, name="swap24")
+@pytest.mark.parametrize("n, radius_m, move_s", [(8, 6.0, 8.0), (24, 6.0, 8.0), (100, 20.0, 16.0)],
+                         ids=["swap8", "swap24", "swap100"])
+def test_default_controller_meets_the_swap_targets(n, radius_m, move_s):
+    # The targets: every drone arrives within 2× nominal and the closest pair keeps 0.95
+    # d_safe. 24 drones on a 6 m circle all meet in the middle: the avoidance rows and the
+    # right-hand rule turn the crush into a roundabout (without them 4 % arrived in time). 100 on a
+    # 20 m circle (docs/safety.md: 0.98–1.05 m over seeds 0–11): before the slide target the last
+    # drones waited outside the goal ring; before the lag distance the crush came to 0.85 m.
+    sc = antipodal_swap(n, radius_m, move_s, name=f"swap{n}")
     r = run_lp(sc, _cfg(sc), "showctl")
     assert r.arrived_share == 1.0
     assert r.min_separation_m >= 0.95
     assert r.hard_violations == 0
-
-
-def test_100_drone_swap_meets_the_targets():
-    # 100 drones on a 20 m circle (the largest swap): every drone arrives within 2× nominal
-    # and the closest pair keeps 0.95 d_safe (docs/safety.md: 0.97–1.05 m over seeds 0–11). Before
-    # the slide target the last drones waited outside the goal ring; before the lag distance the
-    # crush came to 0.85 m.
-    sc = antipodal_swap(100, 20.0, 16.0, name="swap100")
-    r = run_lp(sc, _cfg(sc), "showctl")
-    assert r.hard_violations == 0
-    assert r.min_separation_m >= 0.95
-    assert r.arrived_share == 1.0
 
 
 def test_drones_go_round_a_failed_drone():
