@@ -105,6 +105,14 @@ class Stage(BaseModel):
     """Ground level (z of the homes)."""
     floor_release_height_m: float = Field(default=1.0, ge=0)
     """Below this height above ground the fence floor is left out of the LP (take-off, landing)."""
+    clearance_tolerance_m: float = Field(default=1e-3, ge=0, le=0.1)
+    """Distances are compared with the limits to this tolerance: a pair 4.99997 m apart meets a
+    5 m limit (rounding in exported files), one 4.998 m apart does not."""
+    tracking_bound_m: float | None = Field(default=None, gt=0)
+    """A flight whose worst tracking error exceeds this is not "flown" (fly, simulate, report);
+    None = the inflation d_safe − min_separation, the room the controller was given."""
+    home_tolerance_m: float = Field(default=0.5, gt=0)
+    """Preflight refuses a real fleet whose drones stand farther than this from their homes."""
 
     @model_validator(mode="after")
     def _check(self) -> Stage:
@@ -121,6 +129,11 @@ class Stage(BaseModel):
     def d_safe_m(self) -> float:
         """The controller's safe distance, min_separation + inflation."""
         return self.min_separation_m + self.inflation_m
+
+    @property
+    def tracking_limit_m(self) -> float:
+        """The tracking bound a flown show must keep: ``tracking_bound_m`` or the inflation."""
+        return self.inflation_m if self.tracking_bound_m is None else self.tracking_bound_m
 
     @property
     def inner_fence(self) -> Geofence:
