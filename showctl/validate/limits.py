@@ -21,7 +21,7 @@ from showctl.stage import FENCE_PLANE_NAMES
 from showctl.validate.extremes import PieceMaxima, axis, horizontal_norm_sq, piece_maxima
 from showctl.validate.polynomials import poly_mul
 from showctl.validate.pieces import PieceTable
-from showctl.validate.report import Finding, FindingContext, Peak
+from showctl.validate.report import Finding, FindingContext, Peak, shown
 
 Output = tuple[list[Finding], list[Peak]]
 
@@ -62,7 +62,7 @@ def grouped_piece_findings(
             ctx.finding(
                 kind,
                 severity,  # type: ignore[arg-type]
-                f"{what} {measured:.3g} {unit} (limit {lim:.3g} {unit}; "
+                f"{what} {_visible_g(measured, lim)} {unit} (limit {lim:.3g} {unit}; "
                 f"{len(names)} drone{'s' if len(names) != 1 else ''})",
                 t_s=maxima.t_s[w],
                 drones=pieces.drone[sel],
@@ -74,6 +74,12 @@ def grouped_piece_findings(
             )
         )
     return out
+
+
+def _visible_g(value: float, limit: float) -> str:
+    """Three significant digits, more when they would print ``value`` as its ``limit``."""
+    text = f"{value:.3g}"
+    return shown(value, limit) if text == f"{limit:.3g}" and value != limit else text
 
 
 def _peak(ctx: FindingContext, pieces: PieceTable, m: PieceMaxima, kind: str, limit: float | None,

@@ -18,6 +18,26 @@ from showctl.compiled import CompiledShow
 Severity = Literal["error", "warning"]
 
 
+def visible_decimals(value: float, limit: float, min_decimals: int = 3, max_decimals: int = 9) -> int:
+    """Decimals to print ``value`` with so that it visibly differs from ``limit`` printed alike.
+
+    A distance 4.99997 m against a 5 m limit prints as ``4.99997``, not ``5.000``: a reported
+    violation must look like one. Values equal to the limit (or closer than ``max_decimals``
+    resolve) get ``max_decimals``; ``min_decimals`` when already distinct.
+    """
+    if not (np.isfinite(value) and np.isfinite(limit)) or value == limit:
+        return min_decimals
+    for n in range(min_decimals, max_decimals + 1):
+        if f"{value:.{n}f}" != f"{limit:.{n}f}":
+            return n
+    return max_decimals
+
+
+def shown(value: float, limit: float, min_decimals: int = 3) -> str:
+    """``value`` with :func:`visible_decimals` decimals."""
+    return f"{value:.{visible_decimals(value, limit, min_decimals)}f}"
+
+
 class Finding(BaseModel):
     """One thing the crew must know: what, how bad, when, who, and which line of the show did it."""
 

@@ -13,22 +13,25 @@ from scipy.spatial import cKDTree
 
 from showctl.compiled import CompiledShow
 from showctl.validate.pieces import PieceTable
-from showctl.validate.report import Finding, FindingContext, Peak
+from showctl.validate.report import Finding, FindingContext, Peak, shown
 
 HOME_TOL_M = 0.05
 """A trajectory end within this of its home counts as at home."""
 
 
-def _close_pairs(points_m: np.ndarray, limit_m: float) -> tuple[np.ndarray, np.ndarray]:
-    pairs = cKDTree(points_m).query_pairs(limit_m * (1 - 1e-9), output_type="ndarray")
+def _close_pairs(points_m: np.ndarray, below_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs strictly closer than ``below_m`` (n, 2) and their distances (n,)."""
+    pairs = cKDTree(points_m).query_pairs(max(below_m, 0.0), output_type="ndarray").reshape(-1, 2)
     d = np.linalg.norm(points_m[pairs[:, 0]] - points_m[pairs[:, 1]], axis=1) if pairs.size else np.zeros(0)
-    return pairs.reshape(-1, 2), d
+    keep = d < below_m
+    return pairs[keep], d[keep]
 
 
 def check_spots(
     show: CompiledShow, ctx: FindingContext, pieces: PieceTable | None = None
 ) -> tuple[list[Finding], list[Peak]]:
-    """Spacing of homes, take-off and landing spots (≥ min separation); starts at home, ends at home."""
+    """Spacing of homes, take-off and landing spots (≥ min separation, to the stage's clearance
+    tolerance); starts at home, ends at home."""
     pt = pieces if pieces is not None else PieceTable.from_set(show.trajectories)
     last = pt.first + pt.count - 1
     starts = pt.coeffs[pt.first, 0, :3]
@@ -36,6 +39,7 @@ def check_spots(
     t_start, t_end = pt.drone_start_s, pt.drone_end_s
     homes = np.asarray(show.homes_m, dtype=float)
     lim = show.stage.min_separation_m
+    tol = show.stage.clearance_tolerance_m
     findings: list[Finding] = []
     peaks: list[Peak] = []
     for kind, pts, times, what in (
@@ -45,7 +49,7 @@ def check_spots(
     ):
         if show.n_drones < 2:
             break
-        pairs, d = _close_pairs(pts, lim)
+        pairs, d = _close_pairs(pts, lim - tol)
         nn = cKDTree(pts).query(pts, k=2)[0][:, 1]
         peaks.append(Peak(kind=kind, value=float(nn.min()), limit=lim, unit="m",
                           drones=ctx.names(np.flatnonzero(nn == nn.min())[:2]), note=f"closest {what}"))
@@ -53,7 +57,8 @@ def check_spots(
             w = int(np.argmin(d))
             findings.append(ctx.finding(
                 kind, "error",
-                f"{len(pairs)} pair(s) of {what} closer than {lim:g} m (closest {d[w]:.3f} m)",
+                f"{len(pairs)} pair(s) of {what} closer than {lim:g} m (closest {shown(d[w], lim)} m, "
+                f"tolerance {tol:g} m)",
                 t_s=float(times[pairs[w, 0]]), drones=pairs[w], measured=d[w], limit=lim, unit="m",
                 hint=f"space the {what} at least {lim:g} m apart",
             ))

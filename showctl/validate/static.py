@@ -29,7 +29,7 @@ from showctl.validate.interference import CONTROL_DT_S, check_interference
 from showctl.validate.joints import check_joints
 from showctl.validate.limits import check_battery, check_geofence, check_ground, check_kinematics, check_tilt
 from showctl.validate.pieces import PieceTable
-from showctl.validate.report import ClearanceReport, Finding, FindingContext, Peak
+from showctl.validate.report import ClearanceReport, Finding, FindingContext, Peak, shown
 from showctl.validate.separation import SeparationResult, check_separation
 from showctl.validate.skyc_limits import check_skyc_limits, skyc_thresholds
 from showctl.validate.spots import check_spots
@@ -100,29 +100,35 @@ def validate_show(show: CompiledShow, options: ValidateOptions | None = None) ->
 def separation_findings(
     show: CompiledShow, pieces: PieceTable, ctx: FindingContext, dt_s: float = 0.5, slack_m: float = 0.4
 ) -> tuple[list[Finding], list[Peak], dict[str, float]]:
-    """Separation against the stage's hard minimum (and a .skyc's own ``minDistance``)."""
+    """Separation against the stage's hard minimum (and a .skyc's own ``minDistance``).
+
+    Distances are judged to ``stage.clearance_tolerance_m``: a pair breaks a limit L when it
+    comes closer than L − tolerance (an exported 4.99997 m meets a 5 m ``minDistance``); the
+    closer-than-d_safe warnings use the same tolerance.
+    """
     min_sep = show.stage.min_separation_m
+    tol = show.stage.clearance_tolerance_m
     skyc_min = skyc_thresholds(show).get("minDistance")
     limit = max(min_sep, skyc_min or 0.0)
     res: SeparationResult = check_separation(
-        show.trajectories, limit, floor_m=max(limit, show.stage.d_safe_m), dt_s=dt_s, slack_m=slack_m,
-        pieces=pieces,
+        show.trajectories, max(limit - tol, 0.0), floor_m=max(limit, show.stage.d_safe_m), dt_s=dt_s,
+        slack_m=slack_m, pieces=pieces,
     )
     findings = []
     for ev in res.events:
-        hard = ev.d_min_m < min_sep
+        hard = ev.d_min_m < min_sep - tol
         kind, lim = ("separation", min_sep) if hard else ("skyc:minDistance", float(skyc_min or limit))
         src = int(pieces.source[pieces.locate(np.array([ev.i]), np.array([ev.t_min_s]))[0]])
         findings.append(ctx.finding(
             kind, "error",
-            f"drones {show.drone_names[ev.i]} and {show.drone_names[ev.j]} come {ev.d_min_m:.3f} m apart "
-            f"(limit {lim:g} m) between {ev.t_first_s:.2f} s and {ev.t_last_s:.2f} s",
+            f"drones {show.drone_names[ev.i]} and {show.drone_names[ev.j]} come {shown(ev.d_min_m, lim)} m apart "
+            f"(limit {lim:g} m, tolerance {tol:g} m) between {ev.t_first_s:.2f} s and {ev.t_last_s:.2f} s",
             t_s=ev.t_min_s, t_end_s=ev.t_last_s, drones=[ev.i, ev.j], measured=ev.d_min_m, limit=lim, unit="m",
             source_index=src, hint="change the formation or the transition so that paths keep apart",
         ))
     d_safe = show.stage.d_safe_m
     by_pair: dict[int, list] = {}
-    for ev in res.near_events:  # grouped by the move drone i flies, like the interference warnings
+    for ev in (e for e in res.near_events if e.d_min_m < d_safe - tol):  # grouped by the move drone i flies
         src = int(pieces.source[pieces.locate(np.array([ev.i]), np.array([ev.t_min_s]))[0]])
         by_pair.setdefault(src, []).append(ev)
     for src, evs in by_pair.items():
@@ -130,7 +136,8 @@ def separation_findings(
         drones = sorted({d for e in evs for d in (e.i, e.j)})
         findings.append(ctx.finding(
             "closer_than_d_safe", "warning",
-            f"{len(evs)} pair(s) come closer than the controller's d_safe {d_safe:g} m (closest {w.d_min_m:.3f} m, "
+            f"{len(evs)} pair(s) come closer than the controller's d_safe {d_safe:g} m "
+            f"(closest {shown(w.d_min_m, d_safe)} m, "
             f"{show.drone_names[w.i]}–{show.drone_names[w.j]}): the safety layer will push them apart",
             t_s=w.t_min_s, t_end_s=max(e.t_last_s for e in evs), drones=drones, measured=w.d_min_m,
             limit=d_safe, unit="m", source_index=src,
@@ -141,7 +148,7 @@ def separation_findings(
         return findings, [], stats
     if res.exact and res.pair is not None:
         peak = Peak(kind="separation", value=res.min_distance_m, limit=min_sep, unit="m", t_s=res.t_s,
-                    drones=ctx.names(res.pair), note="exact minimum over the whole show")
+                    drones=ctx.names(res.pair), note=f"exact minimum over the whole show (tolerance {tol:g} m)")
     else:
         peak = Peak(kind="separation", value=res.min_distance_m, limit=min_sep, unit="m", exact=False,
                     note=f"proven lower bound (d_safe); closest pair seen at a sample {res.closest_sampled_m:.2f} m"
