@@ -133,7 +133,11 @@ def _run_rehearsal(compiled: Any, report: Any, n: int, faults: str, seed: int, p
 
 
 def render_report(report: Any, console: Console, limit: int | None = 40) -> None:
-    """The report as rich tables: a verdict line, the measured peaks, then the findings."""
+    """The report as rich tables: a verdict line, the measured peaks, then the findings.
+
+    A measured value is printed with enough decimals to differ visibly from its limit."""
+    from showctl.validate.report import shown as visible
+
     verdict = "[bold green]CLEAR[/]" if report.clear else "[bold red]NOT CLEAR[/]"
     console.print(
         f"{verdict}  {report.show} ({report.origin}): {report.n_drones} drones, {report.duration_s:.1f} s, "
@@ -143,7 +147,8 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
     for col in ("check", "value", "limit", "t (s)", "drones", "note"):
         peaks.add_column(col)
     for p in report.peaks:
-        value = f"{p.value:.3f} {p.unit}" if p.exact else f"{'≥' if p.kind == 'separation' else '≤'} {p.value:.3f} {p.unit}"
+        v = f"{p.value:.3f}" if p.limit is None else visible(p.value, p.limit)
+        value = f"{v} {p.unit}" if p.exact else f"{'≥' if p.kind == 'separation' else '≤'} {v} {p.unit}"
         peaks.add_row(p.kind, value, "" if p.limit is None else f"{p.limit:.3f}",
                       "" if p.t_s is None else f"{p.t_s:.2f}", ", ".join(p.drones[:2]), p.note)
     console.print(peaks)
@@ -159,7 +164,8 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
         table.add_row(
             "[red]error[/]" if f.severity == "error" else "[yellow]warn[/]",
             f.kind, t, f.bar_beat or "", names,
-            "" if f.measured is None else f"{f.measured:.3f} {f.unit}",
+            "" if f.measured is None else f"{f.measured:.3f} {f.unit}" if f.limit is None
+            else f"{visible(f.measured, f.limit)} {f.unit}",
             "" if f.limit is None else f"{f.limit:.3f} {f.unit}",
             f.source or "",
         )
