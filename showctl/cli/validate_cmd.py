@@ -78,13 +78,18 @@ def validate(
 ) -> None:
     """Pre-show clearance: prove separation, check fence and limits, warn where the LP would act.
 
+    A .skyc with its own settings.validation block is judged by that block only unless --profile
+    names an airframe to judge it against as well.
+
     Exit code 0 when clear, 1 when not clear, 2 when the show cannot be loaded.
     """
     from showctl.validate import ValidateOptions, validate_show
+    from showctl.validate.skyc_limits import judged_by_own_block
 
     try:
         compiled = load_for_validation(show, profile)
-        report = validate_show(compiled, ValidateOptions(interference=interference))
+        own_block = judged_by_own_block(compiled, profile_given=profile is not None)
+        report = validate_show(compiled, ValidateOptions(interference=interference, platform_limits=not own_block))
     except ShowctlError as exc:
         raise fail(exc) from None
     if rehearse_n > 0:
@@ -151,6 +156,8 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
         value = f"{v} {p.unit}" if p.exact else f"{'≥' if p.kind == 'separation' else '≤'} {v} {p.unit}"
         peaks.add_row(p.kind, value, "" if p.limit is None else f"{p.limit:.3f}",
                       "" if p.t_s is None else f"{p.t_s:.2f}", ", ".join(p.drones[:2]), p.note)
+    if report.not_checked:
+        console.print(f"[yellow]not checked:[/] {', '.join(report.not_checked)}", highlight=False)
     console.print(peaks)
     if not report.findings:
         return

@@ -82,8 +82,9 @@ def _visible_g(value: float, limit: float) -> str:
     return shown(value, limit) if text == f"{limit:.3g}" and value != limit else text
 
 
-def _peak(ctx: FindingContext, pieces: PieceTable, m: PieceMaxima, kind: str, limit: float | None,
-          unit: str, transform: Callable[[float], float] = lambda x: x) -> Peak:
+def piece_peak(ctx: FindingContext, pieces: PieceTable, m: PieceMaxima, kind: str, limit: float | None,
+               unit: str, transform: Callable[[float], float] = lambda x: x) -> Peak:
+    """The largest of the per-piece maxima (exact: pieces that could hold it are solved) as a Peak."""
     value, k = m.overall()
     return Peak(kind=kind, value=transform(value), limit=None if limit is None else transform(limit),
                 unit=unit, t_s=float(m.t_s[k]), drones=ctx.names([pieces.drone[k]]))
@@ -109,7 +110,7 @@ def check_geofence(show: CompiledShow, pieces: PieceTable, ctx: FindingContext) 
             hint="move the formation inside the stage's geofence or enlarge the fence",
             atol=FENCE_TOL_M,
         )
-        pk = _peak(ctx, pieces, m, "fence_clearance", 0.0, "m", lambda x: 0.0 - x)
+        pk = piece_peak(ctx, pieces, m, "fence_clearance", 0.0, "m", lambda x: 0.0 - x)
         if worst is None or pk.value < worst.value:
             worst = pk.model_copy(update={"note": f"closest approach to the outer fence ({name}); negative = outside"})
     return findings, [worst] if worst is not None else []
@@ -122,7 +123,7 @@ def check_ground(show: CompiledShow, pieces: PieceTable, ctx: FindingContext, to
     m = piece_maxima(pieces, c, tol_m)
     f = grouped_piece_findings(ctx, pieces, m, tol_m, kind="ground", what="below the ground by", unit="m",
                                hint="raise the move's points or the home positions to ground level")
-    pk = _peak(ctx, pieces, m, "height_above_ground", 0.0, "m", lambda x: 0.0 - x)
+    pk = piece_peak(ctx, pieces, m, "height_above_ground", 0.0, "m", lambda x: 0.0 - x)
     return f, [pk.model_copy(update={"note": "lowest point of any drone"})]
 
 
@@ -149,7 +150,7 @@ def check_kinematics(show: CompiledShow, pieces: PieceTable, ctx: FindingContext
         transform = tr or (lambda x: x)
         findings += grouped_piece_findings(ctx, pieces, m, limit, kind=kind, what=what, unit=unit,
                                            transform=transform, hint=slow_hint)
-        pk = _peak(ctx, pieces, m, kind, limit, unit, lambda x: float(transform(np.array(x))))
+        pk = piece_peak(ctx, pieces, m, kind, limit, unit, lambda x: float(transform(np.array(x))))
         if kind == "yaw_rate":
             yaw_peak = pk if yaw_peak is None or pk.value > yaw_peak.value else yaw_peak
         else:

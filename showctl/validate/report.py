@@ -99,6 +99,9 @@ class ClearanceReport(BaseModel):
     peaks: list[Peak] = Field(default_factory=list)
     checks: list[str] = Field(default_factory=list)
     """Names of the checks that ran."""
+    not_checked: list[str] = Field(default_factory=list)
+    """What was not judged and would have been with other options (e.g. a .skyc judged by its own
+    thresholds leaves the platform's yaw rate, tilt and battery unjudged); a warning finding says why."""
     stats: dict[str, float] = Field(default_factory=dict)
     """Work counts of the proofs (samples, candidate pairs, intervals refined exactly)."""
     rehearsal: dict[str, Any] | None = None

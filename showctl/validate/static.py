@@ -15,6 +15,7 @@ clock. The closed-loop rehearsal (``--rehearse``) is a separate layer that fills
 | battery | limits | duration + reserve | error |
 | joints (position, velocity jumps) | joints | exact | error / warning (imported) |
 | the .skyc's own thresholds | skyc_limits, separation | exact | error |
+| (a .skyc judged by its own block: speeds, acceleration, tilt, battery left out) | skyc_limits | — | warning |
 | closer than d_safe | separation | proven, exact | warning |
 | LP constraints active | interference | sampled | warning |
 """
@@ -31,7 +32,7 @@ from showctl.validate.limits import check_battery, check_geofence, check_ground,
 from showctl.validate.pieces import PieceTable
 from showctl.validate.report import ClearanceReport, Finding, FindingContext, Peak, shown
 from showctl.validate.separation import SeparationResult, check_separation
-from showctl.validate.skyc_limits import check_skyc_limits, skyc_thresholds
+from showctl.validate.skyc_limits import check_skyc_limits, not_checked_by_block, skyc_thresholds
 from showctl.validate.spots import check_spots
 
 
@@ -55,6 +56,11 @@ class ValidateOptions(BaseModel):
     in principle throttle a fast drone from farther away; the report says above which speed)."""
     control_dt_s: float = Field(default=CONTROL_DT_S, gt=0)
     """The controller's Δt."""
+    platform_limits: bool = True
+    """Judge the show against its platform profile (speeds, acceleration, yaw rate, tilt,
+    battery). False judges a .skyc by its own ``settings.validation`` block only (``showctl
+    validate`` without ``--profile``, see :func:`~showctl.validate.skyc_limits.judged_by_own_block`);
+    the report then lists what no threshold judged, in ``not_checked`` and a warning."""
 
 
 def validate_show(show: CompiledShow, options: ValidateOptions | None = None) -> ClearanceReport:
@@ -77,10 +83,21 @@ def validate_show(show: CompiledShow, options: ValidateOptions | None = None) ->
     stats.update(sep_stats)
     run("geofence", check_geofence(show, pieces, ctx))
     run("ground", check_ground(show, pieces, ctx))
-    run("kinematics", check_kinematics(show, pieces, ctx))
-    run("tilt", check_tilt(show, pieces, ctx))
+    not_checked: list[str] = []
+    if opt.platform_limits or not skyc_thresholds(show):
+        run("kinematics", check_kinematics(show, pieces, ctx))
+        run("tilt", check_tilt(show, pieces, ctx))
+        run("battery", check_battery(show, ctx))
+    else:
+        not_checked = not_checked_by_block(show)
+        findings.append(ctx.finding(
+            "platform_not_checked", "warning",
+            f"judged by the show's own settings.validation block only, not by the {show.profile.name} "
+            f"profile: {', '.join(not_checked)} not checked; pass --profile NAME to judge it against an airframe",
+            hint="showctl validate SHOW --profile NAME checks the airframe's speeds, acceleration, yaw rate, "
+                 "tilt and battery as well",
+        ))
     run("spots", check_spots(show, ctx, pieces))
-    run("battery", check_battery(show, ctx))
     run("joints", check_joints(show, pieces, ctx))
     if skyc_thresholds(show):
         run("skyc_validation", check_skyc_limits(show, pieces, ctx))
@@ -93,7 +110,7 @@ def validate_show(show: CompiledShow, options: ValidateOptions | None = None) ->
     findings.sort(key=lambda f: (order[f.severity], f.t_s if f.t_s is not None else -1.0))
     return ClearanceReport(
         show=show.name, origin=show.origin, n_drones=show.n_drones, duration_s=show.duration_s,
-        findings=findings, peaks=peaks, checks=checks, stats=stats,
+        findings=findings, peaks=peaks, checks=checks, not_checked=not_checked, stats=stats,
     )
 
 
