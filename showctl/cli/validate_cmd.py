@@ -94,7 +94,7 @@ def validate(
         raise fail(exc) from None
     if rehearse_n > 0:
         try:
-            _run_rehearsal(compiled, report, rehearse_n, faults, seed, processes, tune_a_max, quiet=json_out)
+            _run_rehearsal(compiled, report, rehearse_n, faults, seed, processes, tune_a_max)
         except ShowctlError as exc:
             raise fail(exc) from None
     if json_out:
@@ -104,28 +104,46 @@ def validate(
     raise typer.Exit(0 if report.clear else 1)
 
 
+def _a_max_text(a_max: Any) -> str:
+    a = [float(x) for x in a_max]
+    return f"{a[0]:g}" if len(set(a)) == 1 else "/".join(f"{x:g}" for x in a)
+
+
 def _run_rehearsal(compiled: Any, report: Any, n: int, faults: str, seed: int, processes: int | None,
-                   tune_bound: float | None, quiet: bool) -> None:
-    """Closed-loop rehearsal with a progress bar; fills ``report.rehearsal`` and adds an error
-    finding when a hard limit broke in any run."""
-    from rich.progress import Progress
+                   tune_bound: float | None) -> None:
+    """Closed-loop rehearsal with one progress bar per rehearsal (on stderr, also under --json);
+    fills ``report.rehearsal`` and adds the findings: an error when a hard limit broke in any run
+    or a run could not be flown, a warning when tracking exceeded the stage's bound."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from showctl.sim.presets import load_sensor_profile
     from showctl.validate.rehearsal import rehearse, tune_a_max
     from showctl.validate.report import Finding
 
     load_sensor_profile(faults)  # a bad preset fails before any process starts
-    with Progress(console=Console(stderr=True), transient=True, disable=quiet) as progress:
-        task = progress.add_task(f"rehearsing {n} runs ({faults})", total=n)
-        res = rehearse(compiled, n, faults, seed, processes, progress=lambda: progress.advance(task))
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=Console(stderr=True)) as progress:
+
+        def bar(a_max: Any) -> Any:
+            task = progress.add_task(f"rehearsing {n} runs, faults {faults}, a_max {_a_max_text(a_max)}", total=n)
+            return lambda: progress.advance(task)
+
+        res = rehearse(compiled, n, faults, seed, processes, progress=bar(compiled.stage.a_max_mps2))
         data = res.to_json_dict()
         if tune_bound is not None:
-            t2 = progress.add_task(f"tuning a_max (Δd ≤ {tune_bound} m)", total=None)
             best, tried = tune_a_max(compiled, tune_bound, n, faults, seed, processes=processes,
-                                     progress=lambda: progress.advance(t2))
+                                     progress_for=lambda a: bar((a, a, a)))
             data["tune_a_max"] = {"bound_m": tune_bound, "best_a_max_mps2": best,
                                   "tried": [{"a_max_mps2": a, "worst_d_safe_violation_m": d} for a, d in tried]}
     report.rehearsal = data
+    if res.failed:
+        first = res.failed[0]
+        report.findings.append(Finding(
+            kind="rehearsal_incomplete", severity="error",
+            message=f"{len(res.failed)} of {n} rehearsal runs ({faults}) could not be flown "
+                    f"(seed {first.seed}: {first.error}); the show is not rehearsed",
+            hint="fix the cause and rehearse again; the figures cover only the runs that flew",
+        ))
     if not res.hard_limits_held:
         bad = [r for r in res.runs if not r.hard_limits_ok]
         worst = min(r.min_separation_m for r in bad)
@@ -134,6 +152,14 @@ def _run_rehearsal(compiled: Any, report: Any, n: int, faults: str, seed: int, p
             message=f"{len(bad)} of {n} rehearsal runs ({faults}) broke a hard limit; closest {worst:.2f} m",
             measured=worst, limit=res.min_separation_m, unit="m",
             hint=f"raise the inflation to at least {res.recommended_inflation_m:.2f} m, lower a_max, or slow the move",
+        ))
+    track, bound = res.worst_tracking_m, res.tracking_limit_m
+    if track is not None and bound is not None and track > bound:
+        report.findings.append(Finding(
+            kind="rehearsal_tracking", severity="warning",
+            message=f"in rehearsal a drone strayed {track:.3f} m from its trajectory (tracking bound {bound:g} m)",
+            measured=track, limit=bound, unit="m",
+            hint="the controller cannot follow the show closely: slow the moves, raise a_max, or widen the spacing",
         ))
 
 
@@ -159,8 +185,15 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
     if report.not_checked:
         console.print(f"[yellow]not checked:[/] {', '.join(report.not_checked)}", highlight=False)
     console.print(peaks)
-    if not report.findings:
-        return
+    if report.findings:
+        _render_findings(report, console, limit)
+    if report.rehearsal is not None:
+        _render_rehearsal(report.rehearsal, console)
+
+
+def _render_findings(report: Any, console: Console, limit: int | None) -> None:
+    from showctl.validate.report import shown as visible
+
     table = Table(title="Findings")
     for col in ("", "kind", "t (s)", "bar:beat", "drones", "measured", "limit", "source"):
         table.add_column(col)
@@ -181,25 +214,37 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
         console.print(f"… {len(report.findings) - limit} more (use --all or --json)")
     for f in report.errors[:10]:
         console.print(f"[red]•[/] {f.message}" + (f"\n  hint: {f.hint}" if f.hint else ""), highlight=False)
-    if report.rehearsal is not None:
-        _render_rehearsal(report.rehearsal, console)
 
 
 def _render_rehearsal(r: dict, console: Console) -> None:
-    t = Table(title=f"Closed-loop rehearsal: {r['n_runs']} runs, faults {r['faults']}, a_max {r['a_max_mps2']}")
+    """The rehearsal table, whatever it found: runs, faults, worst separation and tracking, Δd."""
+    t = Table(title=f"Closed-loop rehearsal: {r['n_runs']} runs, faults {r['faults']}, a_max {_a_max_text(r['a_max_mps2'])}")
     t.add_column("figure")
     t.add_column("value")
+    m = lambda v: "— (no run flew)" if v is None else f"{v:.3f} m"  # noqa: E731
     p99 = lambda v: "— (needs ≥ 100 runs)" if v is None else f"{v:.3f} m"  # noqa: E731
-    t.add_row("d_safe (controller)", f"{r['d_safe_m']:.2f} m; hard minimum {r['min_separation_m']:.2f} m")
-    t.add_row("worst d_safe violation Δd", f"{r['worst_d_safe_violation_m']:.3f} m")
+    last = r["seed"] + r["n_runs"] - 1
+    flown = "" if r["n_flown"] == r["n_runs"] else f"; [red]{r['n_runs'] - r['n_flown']} could not be flown[/]"
+    t.add_row("runs", f"{r['n_runs']} (seeds {r['seed']}–{last}){flown}")
+    t.add_row("faults", r["faults"])
+    t.add_row("worst separation (closest pair, any run)",
+              f"{m(r['worst_min_separation_m'])}; hard minimum {r['min_separation_m']:.3f} m")
+    bound = r.get("tracking_limit_m")
+    t.add_row("worst tracking error (any drone, any run)",
+              m(r["worst_tracking_m"]) + ("" if bound is None else f"; bound {bound:.3f} m"))
+    t.add_row("d_safe (controller)", f"{r['d_safe_m']:.2f} m")
+    t.add_row("worst d_safe violation Δd", m(r["worst_d_safe_violation_m"]))
     t.add_row("p99 of per-run Δd", p99(r["p99_d_safe_violation_m"]))
-    t.add_row("worst inner-fence excursion", f"{r['worst_inner_fence_excursion_m']:.3f} m")
+    t.add_row("worst inner-fence excursion", m(r["worst_inner_fence_excursion_m"]))
     t.add_row("p99 of per-run fence excursion", p99(r["p99_inner_fence_excursion_m"]))
-    t.add_row("recommended inflation (Δd)", f"{r['recommended_inflation_m']:.3f} m")
-    t.add_row("hard limits held in every run", "[green]yes[/]" if r["hard_limits_held"] else "[red]no[/]")
+    t.add_row("recommended inflation (Δd)", m(r["recommended_inflation_m"]))
+    held = r["hard_limits_held"] and r["n_flown"] > 0
+    t.add_row("hard limits held in every run", ("[green]yes[/]" if r["complete"] else "[yellow]in the runs that flew[/]")
+              if held else "[red]no[/]")
     if "tune_a_max" in r:
         tu = r["tune_a_max"]
-        tried = ", ".join(f"{x['a_max_mps2']:g}→{x['worst_d_safe_violation_m']:.2f} m" for x in tu["tried"])
+        tried = ", ".join(f"{x['a_max_mps2']:g}→" + ("not flown" if x["worst_d_safe_violation_m"] is None
+                                                     else f"{x['worst_d_safe_violation_m']:.2f} m") for x in tu["tried"])
         t.add_row(f"largest a_max with Δd ≤ {tu['bound_m']} m", f"{tu['best_a_max_mps2']} (tried {tried})")
     console.print(t)
 

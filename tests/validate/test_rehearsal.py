@@ -29,7 +29,7 @@ def test_validate_rehearse_json():
     r = CliRunner().invoke(app, ["validate", str(SHOWS / "paper_fig6_safe_distance.yaml"), "--rehearse", "1",
                                  "--faults", "lab", "--json", "--processes", "1"])
     assert r.exit_code in (0, 1), r.output
-    data = json.loads(r.output)
+    data = json.loads(r.stdout)
     assert data["rehearsal"]["n_runs"] == 1
     assert data["rehearsal"]["worst_d_safe_violation_m"] >= 0
 
@@ -38,3 +38,77 @@ def test_validate_rehearse_bad_preset_exit_2():
     r = CliRunner().invoke(app, ["validate", str(SHOWS / "intro_5.yaml"), "--rehearse", "1", "--faults", "nope"])
     assert r.exit_code == 2
     assert "Traceback" not in r.output
+
+
+# --- issue 15 item 11: the rehearsal is always shown, with a progress bar per rehearsal --------
+# The CLI layer is tested with the simulator replaced (runs in-process with --processes 1): what
+# is checked is what the command prints, not how the simulator flies.
+import pytest  # noqa: E402
+
+from showctl.errors import SolverError  # noqa: E402
+from showctl.validate import rehearsal as rehearsal_mod  # noqa: E402
+
+from .shows import hover, make_show  # noqa: E402
+
+
+def _quiet_run(args):  # a run that finds nothing: Δd 0, hard limits held
+    _, _, seed, a_max = args
+    delta = 0.0 if a_max is None else a_max[0]
+    return rehearsal_mod.RehearsalRun(seed, delta, 0.0, 2.9887 - seed / 100, 0.0, True, 0.0114 + seed / 1000)
+
+
+@pytest.fixture
+def clear_show(tmp_path):
+    return make_show([hover([0, 0, 2], 0, 5), hover([3, 0, 2], 0, 5)]).save(tmp_path / "clear.showc")
+
+
+def _invoke(*args):
+    return CliRunner().invoke(app, ["validate", *map(str, args), "--processes", "1"], env={"COLUMNS": "200"})
+
+
+def test_rehearsal_table_printed_when_rehearsals_find_nothing(clear_show, monkeypatch):
+    monkeypatch.setattr(rehearsal_mod, "_one_run", _quiet_run)
+    r = _invoke(clear_show, "--rehearse", "2")
+    assert r.exit_code == 0, r.output
+    out = r.stdout
+    assert "CLEAR" in out and "Closed-loop rehearsal" in out
+    row = lambda name: next(line for line in out.splitlines() if line.startswith("│ " + name))  # noqa: E731
+    assert "2 (seeds 0–1)" in row("runs")
+    assert "stage" in row("faults")
+    assert "2.979 m" in row("worst separation") and "drone_" not in row("worst separation")
+    assert "0.012 m" in row("worst tracking")
+
+
+def test_rehearsal_progress_on_stderr_json_on_stdout(clear_show, monkeypatch):
+    monkeypatch.setattr(rehearsal_mod, "_one_run", _quiet_run)
+    r = _invoke(clear_show, "--rehearse", "2", "--json")
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)  # stdout is the JSON and nothing else
+    assert data["rehearsal"]["worst_min_separation_m"] == pytest.approx(2.9787)
+    assert data["rehearsal"]["worst_tracking_m"] == pytest.approx(0.0124)
+    assert "rehearsing" in r.stderr and "2/2" in r.stderr
+
+
+def test_tune_a_max_shows_one_progress_bar_per_rehearsal(clear_show, monkeypatch):
+    monkeypatch.setattr(rehearsal_mod, "_one_run", _quiet_run)  # Δd = a_max: 0.1, 0.2 pass, 0.3 fails
+    r = _invoke(clear_show, "--rehearse", "2", "--tune-a-max", "0.25", "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["rehearsal"]["tune_a_max"]["best_a_max_mps2"] == 0.2
+    bars = [line for line in r.stderr.splitlines() if "a_max" in line and "2/2" in line]
+    assert [b.split("a_max ")[1].split()[0] for b in bars] == ["0.2", "0.1", "0.2", "0.3"], r.stderr
+
+
+def test_rehearsal_run_that_cannot_fly_is_a_finding_not_a_pass(clear_show, monkeypatch):
+    def broken(args):
+        if args[2] == 1:
+            raise SolverError("no LP backend")
+        return _quiet_run(args)
+
+    monkeypatch.setattr(rehearsal_mod, "_one_run", broken)
+    r = _invoke(clear_show, "--rehearse", "2", "--json")
+    assert r.exit_code == 1, r.output
+    data = json.loads(r.stdout)
+    assert data["clear"] is False
+    f = [f for f in data["findings"] if f["kind"] == "rehearsal_incomplete"]
+    assert len(f) == 1 and f[0]["severity"] == "error" and "no LP backend" in f[0]["message"]
+    assert data["rehearsal"]["n_flown"] == 1 and data["rehearsal"]["failed"][0]["seed"] == 1
