@@ -112,3 +112,15 @@ def test_rehearsal_run_that_cannot_fly_is_a_finding_not_a_pass(clear_show, monke
     f = [f for f in data["findings"] if f["kind"] == "rehearsal_incomplete"]
     assert len(f) == 1 and f[0]["severity"] == "error" and "no LP backend" in f[0]["message"]
     assert data["rehearsal"]["n_flown"] == 1 and data["rehearsal"]["failed"][0]["seed"] == 1
+
+
+def test_rehearsal_tracking_beyond_the_stage_bound_is_a_warning(clear_show, monkeypatch):
+    def sloppy(args):  # flies clear of everything but 0.45 m off its trajectory (bound: inflation 0.3 m)
+        return rehearsal_mod.RehearsalRun(args[2], 0.0, 0.0, 2.9, 0.0, True, 0.45)
+
+    monkeypatch.setattr(rehearsal_mod, "_one_run", sloppy)
+    r = _invoke(clear_show, "--rehearse", "1", "--json")
+    assert r.exit_code == 0, r.output
+    f = [f for f in json.loads(r.stdout)["findings"] if f["kind"] == "rehearsal_tracking"]
+    assert len(f) == 1 and f[0]["severity"] == "warning"
+    assert f[0]["measured"] == 0.45 and f[0]["limit"] == 0.3
