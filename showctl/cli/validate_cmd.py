@@ -4,9 +4,9 @@ Exit codes: 0 clear, 1 not clear (an error finding), 2 bad input (the show canno
 The core (:func:`showctl.validate.validate_show`) returns a report; this module only loads the
 show, prints the report (rich table or ``--json``) and maps it to an exit code.
 
-Extension point: the closed-loop rehearsal (``--rehearse N --faults PRESET --tune-a-max``) is to
-run after the static checks in :func:`validate` and store its section in
-``report.rehearsal`` (see ``_run_rehearsal``); the table and JSON renderers already show it.
+The closed-loop rehearsal (``--rehearse N --faults PRESET --tune-a-max``) runs after the static
+checks (``_run_rehearsal``), stores its section in ``report.rehearsal`` and adds its findings; its
+progress bars go to stderr, so ``--json`` keeps stdout for the JSON.
 """
 
 from __future__ import annotations

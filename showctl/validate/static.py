@@ -15,7 +15,7 @@ clock. The closed-loop rehearsal (``--rehearse``) is a separate layer that fills
 | battery | limits | duration + reserve | error |
 | joints (position, velocity jumps) | joints | exact | error / warning (imported) |
 | the .skyc's own thresholds | skyc_limits, separation | exact | error |
-| (a .skyc judged by its own block: speeds, acceleration, tilt, battery left out) | skyc_limits | — | warning |
+| what a .skyc judged by its own block leaves unjudged (no --profile) | skyc_limits | listed | warning |
 | closer than d_safe | separation | proven, exact | warning |
 | LP constraints active | interference | sampled | warning |
 """
