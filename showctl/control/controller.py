@@ -201,11 +201,17 @@ class LPController:
                 sub = self._with_warm(sub, inputs.ids[redo])
                 batch = batch.with_drones(redo, sub)
                 build_s += time.perf_counter() - t2
-                sol = self.backend.solve_batch(sub)
-                ok_all[redo], v_all[redo] = sol.ok, sol.v
-                st_all[redo] = np.asarray(sol.status, dtype=object)
-                solve_times[redo] += sol.solve_time_s
                 self.redo_count += int(redo.size)
+                try:
+                    sol = self.backend.solve_batch(sub)
+                    ok_all[redo], v_all[redo] = sol.ok, sol.v
+                    st_all[redo] = np.asarray(sol.status, dtype=object)
+                    solve_times[redo] += sol.solve_time_s
+                except Exception as exc:  # the same guard as the first solve: fall back, never raise
+                    ok_all[redo] = False
+                    v_all[redo] = np.nan
+                    for i in redo:
+                        st_all[i] = f"error: {exc}"
         solve_total = time.perf_counter() - t1
 
         # Judge every solution by the problem itself, not by the backend's word.

@@ -300,6 +300,11 @@ def localization_gate(
     hold". The box is expressed in the coordinates of ``hard_lo``/``hard_hi`` (for attitude
     platforms the horizontal axes are body axes; v = 0 is the same point in either frame).
 
+    The physical limits come first in either case: with c = 1, an axis whose hard interval lies
+    wholly outside ±M (a drone faster than M — about 14 m/s for the Bebop's tilt box at M = 10
+    — whose strongest braking still leaves it above M) is pinned to the point of the hard
+    interval nearest ±M, never to an empty interval. The rows stay feasible for any finite v_e.
+
     Args:
         fresh: c = 1, a bool or (N,) per drone; gate_bound: (4,) M; hard_lo, hard_hi: (4,) or (N, 4).
     Returns:
@@ -307,8 +312,9 @@ def localization_gate(
     """
     c = np.asarray(fresh, dtype=bool)[..., None]
     pin = np.clip(0.0, hard_lo, hard_hi)
-    lo = np.where(c, np.maximum(hard_lo, -gate_bound), pin)
-    hi = np.where(c, np.minimum(hard_hi, gate_bound), pin)
+    # [hard_lo, hard_hi] ∩ [−M, M] where they meet, else the point of the hard interval nearest it
+    lo = np.where(c, np.maximum(hard_lo, np.minimum(-gate_bound, hard_hi)), pin)
+    hi = np.where(c, np.minimum(hard_hi, np.maximum(gate_bound, hard_lo)), pin)
     return lo, hi
 
 
