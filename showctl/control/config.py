@@ -137,8 +137,16 @@ class ControllerConfig(BaseModel):
 
     @staticmethod
     def from_stage(stage: Stage, profile: PlatformProfile, **overrides: Any) -> ControllerConfig:
-        """The configuration a show's stage implies (d_safe, a_max, inner fence, floor band)."""
-        base: dict[str, Any] = dict(
+        """The configuration a show's stage implies (d_safe, a_max, inner fence, floor band).
+
+        A stage that asks for all of the paper's LP — ``peer_model: static``, ``sidestep: false``,
+        ``braking_lag: false``, ``avoidance: none`` — gets the paper's controller, as
+        :meth:`paper` and docs/controller.md say: :data:`PAPER_LP` (no target cap either) and no
+        feed-forward. ``overrides`` still win (``simulate --feedforward``)."""
+        paper_stage = (stage.peer_model == "static" and stage.sidestep is False and stage.braking_lag is False
+                       and stage.avoidance == "none")
+        base: dict[str, Any] = dict(PAPER_LP, feedforward=False, accel_feedforward=False) if paper_stage else {}
+        base.update(
             profile=profile,
             safety_model=stage.safety_model,
             d_safe_m=stage.d_safe_m,

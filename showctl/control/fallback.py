@@ -31,13 +31,19 @@ def braking_command(pose: np.ndarray, velocity: np.ndarray, profile: PlatformPro
     ok = np.isfinite(yaw) & np.isfinite(velocity[:, :2]).all(axis=1)
     if not ok.any():
         return u
+    # v_e scaled to its largest component first: at 1e308 m/s c·vx + s·vy overflowed to inf and
+    # inf × 0 gave a NaN tilt. The direction comes from the scaled velocity, the size from `mag`.
+    vh = velocity[ok, :2]
+    mag = np.abs(vh).max(axis=1)
+    unit = vh / np.where(mag > 0, mag, 1.0)[:, None]
     c, s = np.cos(yaw[ok]), np.sin(yaw[ok])
-    vx, vy = velocity[ok, 0], velocity[ok, 1]
-    w = np.stack([c * vx + s * vy, -s * vx + c * vy], axis=1)
+    w = np.stack([c * unit[:, 0] + s * unit[:, 1], -s * unit[:, 0] + c * unit[:, 1]], axis=1)
     k = np.asarray(profile.drag_per_s)
     g = np.asarray(profile.tilt_gain_mps2)
-    need = (k - profile.ka_accel_per_s) * w / g  # tilt that reaches w = 0 through (17)–(20)
+    need = (k - profile.ka_accel_per_s) * w / g  # tilt that reaches w = 0 through (17)–(20), per unit of mag
     peak = np.abs(need).max(axis=1)
-    scale = np.where(peak > profile.max_tilt_rad, profile.max_tilt_rad / np.maximum(peak, 1e-12), 1.0)
+    with np.errstate(over="ignore"):
+        full = peak * mag  # the tilt's largest component, inf when it overflows
+    scale = np.where(full > profile.max_tilt_rad, profile.max_tilt_rad / np.maximum(peak, 1e-300), mag)
     u[ok, :2] = need * scale[:, None]
     return u
