@@ -1,4 +1,9 @@
-"""A killed writer loses at most 1 s of show; a cut or damaged file still reads up to the damage."""
+"""A killed writer loses only what it had not flushed; a cut file still reads up to the cut.
+
+Loss is counted in records, which is what the writer guarantees whatever the speed of the machine:
+inline, the ticks since the last flush (fewer than ``flush_every_ticks``); with the background
+thread, also the operations still in its queue (at most ``QUEUE_OPS``). At 40 Hz in real time the
+inline bound is 0.25 s of show. (Damaged files: tests/flightlog/test_reader_properties.py.)"""
 
 from __future__ import annotations
 
@@ -26,26 +31,33 @@ CHILD = textwrap.dedent("""
     from showctl.flightlog import FlightLogWriter
     show = make_show(20, 600.0)
     rng = np.random.default_rng(0)
-    w = FlightLogWriter({path!r}, show, {{"rate_hz": 40.0}}, background={background!r})
+    w = FlightLogWriter({path!r}, show, {{"rate_hz": 40.0}}, background={background!r},
+                        flush_every_ticks={flush_ticks!r})
     k = 0
     while True:  # 40 Hz show time, as fast as it goes, until killed
         rec = make_tick(show, k, rng)
         w.write_tick(rec)
-        print(repr(rec.t_s), flush=True)
+        print(rec.tick, flush=True)  # written (inline) or queued (background)
         k += 1
 """)
 
+FLUSH_TICKS = 10
+"""flush_every_ticks of the child writer (its flush_interval_s, 0.25 s, is also 10 ticks at 40 Hz)."""
+QUEUE_OPS = 64
+"""The background writer's queue: at most this many operations (ticks, display messages, flushes)
+are accepted and not yet written when the process dies."""
 
-def _run_and_kill(path: Path, kill_after_s: float, background: bool = False) -> float:
-    """Start a writer, SIGKILL it once it printed a tick past ``kill_after_s``; the last printed t_s."""
-    proc = subprocess.Popen([sys.executable, "-c", CHILD.format(here=str(HERE), path=str(path), background=background)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    last = float("nan")
+
+def _run_and_kill(path: Path, kill_after_ticks: int, background: bool = False) -> int:
+    """Start a writer, SIGKILL it once it printed tick ``kill_after_ticks``; the last tick it printed."""
+    code = CHILD.format(here=str(HERE), path=str(path), background=background, flush_ticks=FLUSH_TICKS)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    last = -1
     try:
         assert proc.stdout is not None
         for line in proc.stdout:
-            last = float(line)
-            if last >= kill_after_s:
+            last = int(line)
+            if last >= kill_after_ticks:
                 os.kill(proc.pid, signal.SIGKILL)
                 break
         else:
@@ -53,7 +65,7 @@ def _run_and_kill(path: Path, kill_after_s: float, background: bool = False) -> 
         rest = proc.stdout.read()  # lines printed before the kill landed
         for line in rest.splitlines():
             if line.strip():
-                last = float(line)
+                last = int(line)
     finally:
         proc.kill()
         proc.wait(timeout=30)
@@ -62,16 +74,17 @@ def _run_and_kill(path: Path, kill_after_s: float, background: bool = False) -> 
 
 
 @pytest.mark.parametrize("background", [False, True])
-def test_sigkilled_writer_loses_less_than_one_second(tmp_path: Path, background: bool) -> None:
+def test_sigkilled_writer_loses_only_unflushed_ticks(tmp_path: Path, background: bool) -> None:
     path = tmp_path / "killed.mcap"
-    last_printed_s = _run_and_kill(path, kill_after_s=6.0, background=background)
+    last_printed = _run_and_kill(path, kill_after_ticks=240, background=background)
     log = read_log(path)
     assert log.truncated, "a killed writer leaves no footer"
     assert log.show is not None and log.show.n_drones == 20
     assert log.config == {"rate_hz": 40.0}
     assert log.n_ticks > 0
-    lost_s = last_printed_s - float(log.t_s[-1])
-    assert 0.0 <= lost_s < 1.0, f"lost {lost_s:.3f} s of show time (last printed {last_printed_s}, last logged {log.t_s[-1]})"
+    lost = last_printed - int(log.tick[-1])
+    bound = FLUSH_TICKS + (QUEUE_OPS if background else 0)
+    assert 0 <= lost < bound, f"lost {lost} ticks (last printed {last_printed}, last logged {log.tick[-1]})"
     # what was recovered is a gap-free prefix of the run
     np.testing.assert_array_equal(log.tick, np.arange(log.n_ticks))
     # and it still reports
@@ -134,17 +147,3 @@ def test_cut_before_first_chunk_keeps_the_show(tmp_path: Path) -> None:
     assert log.truncated
     assert log.n_ticks == 0 and log.show is not None
     assert log.true_pose.shape == (0, 5, 4)
-
-
-def test_damaged_bytes_stop_reading_at_the_damage(tmp_path: Path) -> None:
-    full = tmp_path / "full.mcap"
-    _complete_log(full)
-    data = bytearray(full.read_bytes())
-    mid = len(data) // 2
-    data[mid: mid + 64] = b"\xff" * 64
-    bad = tmp_path / "bad.mcap"
-    bad.write_bytes(bytes(data))
-    log = read_log(bad)
-    assert log.truncated
-    assert 0 < log.n_ticks < 400
-    np.testing.assert_array_equal(log.tick, np.arange(log.n_ticks))
