@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import io
 import json
+import lzma
 import math
 import os
 import posixpath
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -230,8 +232,9 @@ class _Archive:
             with self.zf.open(info) as f:
                 # Read one byte past the limit: the header's size may lie (a ZIP bomb).
                 data = f.read(MAX_MEMBER_BYTES + 1)
-        except (zipfile.BadZipFile, RuntimeError, ValueError, OSError, EOFError, NotImplementedError) as exc:
-            raise self.error(f"cannot read member {name!r}: {exc}") from None
+        except (zipfile.BadZipFile, RuntimeError, ValueError, OSError, EOFError, NotImplementedError,
+                zlib.error, lzma.LZMAError) as exc:  # zlib.error: a damaged deflate stream
+            raise self.error(f"cannot read member {name!r}: the archive is damaged ({exc})") from None
         if len(data) > MAX_MEMBER_BYTES:
             raise self.error(f"member {name!r} expands beyond {MAX_MEMBER_BYTES} bytes")
         self.total += len(data)
