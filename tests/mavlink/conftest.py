@@ -58,8 +58,12 @@ def wait_for(pred: Callable[[], Any], timeout_s: float, poll_s: float = 0.01) ->
 def virtual_fleet(count: int, command_mode: str = "attitude", profile: str = "bebop2",
                   localization: str = "vehicle", heartbeat_timeout_s: float = 3.0,
                   connect: bool = True, **server_kw: Any) -> Iterator[tuple[VirtualDrones, MavlinkFleet]]:
-    """Start ``count`` virtual drones and a connected MavlinkFleet; stop both on exit."""
+    """Start ``count`` virtual drones and a connected MavlinkFleet; stop both on exit.
+
+    The drones' estimators are ready after ``estimator_start_s`` (default here 0.3 s of simulated
+    time, instead of the firmware-like 3 s), so tests do not wait for them."""
     port = free_udp_ports(count)
+    server_kw.setdefault("estimator_start_s", 0.3)
     vd = VirtualDrones(count, port, profile=profile, **server_kw)
     fleet = None
     try:

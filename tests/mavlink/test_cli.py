@@ -20,7 +20,7 @@ def test_virtual_drones_command_serves_and_writes_a_fleet_file(tmp_path: Path) -
     def run() -> None:
         out["result"] = CliRunner().invoke(app, [
             "virtual-drones", "--count", "2", "--port", str(port), "--seed", "3",
-            "--faults", "lab", "--write-fleet", str(fleet_path), "--duration", "2.5"])
+            "--faults", "lab", "--write-fleet", str(fleet_path), "--duration", "6"])
 
     th = threading.Thread(target=run, daemon=True)
     th.start()
@@ -28,14 +28,15 @@ def test_virtual_drones_command_serves_and_writes_a_fleet_file(tmp_path: Path) -
         assert wait_for(fleet_path.exists, 5.0)
         fleet = MavlinkFleet.from_file(fleet_path)
         try:
-            fleet.connect(timeout_s=2.0)
+            # the drones' estimators start 3 s after boot (VirtualDrones' default)
+            fleet.connect(timeout_s=2.0, ready_timeout_s=5.0)
             s = fleet.read_state(fleet.clock())
             assert s.link_ok.all() and s.on_ground.all()
             assert abs(s.pose[1, 0] - 1.5) < 0.05  # the second home, 1.5 m east (lab noise 1 cm)
         finally:
             fleet.close()
     finally:
-        th.join(timeout=6.0)
+        th.join(timeout=10.0)
     result = out["result"]
     assert result.exit_code == 0, result.output
     assert f"udp 127.0.0.1:{port}…{port + 1}" in result.output
