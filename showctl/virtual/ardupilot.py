@@ -33,7 +33,8 @@ GUIDED_MODES = (GUIDED, GUIDED_NOGPS)
 GUIDED_NOGPS runs only the angle controller, ``ModeGuidedNoGPS::run``)."""
 
 NEEDS_POSITION = (GUIDED, LOITER, RTL, BRAKE, SMART_RTL, AUTO)
-"""Modes ArduCopter refuses to enter without a position estimate (``Mode::requires_GPS``)."""
+"""Modes ArduCopter refuses to enter without a position estimate (``Mode::requires_GPS``) —
+while armed; disarmed, any mode is accepted (measured: GUIDED before the EKF had a position)."""
 
 ARMABLE = (STABILIZE, ALT_HOLD, GUIDED, LOITER, GUIDED_NOGPS)
 """Modes a ground station may arm in (``Mode::allows_arming``): never LAND, RTL, BRAKE, SMART_RTL;
@@ -62,7 +63,9 @@ MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_QUADROTOR, MAV_TYPE_GCS = 2, 6
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+MAV_STATE_BOOT, MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 1, 3, 4, 5
+BOOT_S = 2.0
+"""HEARTBEAT system_status is BOOT this long after boot ("ArduPilot Ready" at 2.1 s, measured)."""
 MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
 
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
@@ -123,9 +126,9 @@ CAP_PARAM_FLOAT, CAP_MISSION_INT, CAP_COMMAND_INT = 2, 4, 8
 CAP_SET_ATTITUDE_TARGET, CAP_SET_POSITION_TARGET_LOCAL_NED = 128, 256
 CAP_SET_POSITION_TARGET_GLOBAL_INT, CAP_FLIGHT_TERMINATION = 512, 4096
 CAP_MAVLINK2, CAP_COMPASS_CALIBRATION = 8192, 16384
-CAPABILITIES = (CAP_PARAM_FLOAT | CAP_MISSION_INT | CAP_COMMAND_INT | CAP_SET_ATTITUDE_TARGET
-                | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_SET_POSITION_TARGET_GLOBAL_INT
-                | CAP_FLIGHT_TERMINATION | CAP_MAVLINK2 | CAP_COMPASS_CALIBRATION)
+CAPABILITIES = 64495
+"""What SITL's AUTOPILOT_VERSION says (measured): bits 0-3, 5-9, 11-15, among them MAVLINK2,
+SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED and COMMAND_INT."""
 FLIGHT_SW_VERSION: dict[str, int] = {"4.7": 0x04070000, "4.6": 0x040603FF}
 """(major << 24) | (minor << 16) | (patch << 8) | type, FIRMWARE_VERSION_TYPE 0 = DEV (4.7.0-dev,
 measured on SITL) or 255 = OFFICIAL (4.6.3)."""
@@ -250,13 +253,15 @@ class Refusal(str, Enum):
     NO_CUSTOM_MODE_FLAG = "no_custom_mode_flag"
     """DO_SET_MODE without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1."""
     TAKEOFF_NOT_GUIDED = "takeoff_not_guided"
-    """NAV_TAKEOFF outside GUIDED (the virtual drone takes off by command only in GUIDED)."""
+    """NAV_TAKEOFF outside GUIDED / GUIDED_NOGPS (in GUIDED_NOGPS it is ACCEPTED, measured, but
+    not flown)."""
     TAKEOFF_IN_AIR = "takeoff_in_air"
     """NAV_TAKEOFF while already flying."""
     TAKEOFF_BAD_ALTITUDE = "takeoff_bad_altitude"
     """NAV_TAKEOFF to a non-finite or non-positive altitude."""
     UNKNOWN_MESSAGE_ID = "unknown_message_id"
-    """SET_MESSAGE_INTERVAL / REQUEST_MESSAGE for a message this vehicle does not send."""
+    """SET_MESSAGE_INTERVAL (DENIED) / REQUEST_MESSAGE (FAILED) for a message this vehicle does not
+    send (measured)."""
     UNSUPPORTED_COMMAND = "unsupported_command"
     """A COMMAND_LONG this virtual firmware does not implement."""
     STOPPED = "stopped"

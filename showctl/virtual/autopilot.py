@@ -11,12 +11,14 @@ It refuses what ArduCopter refuses, and counts each refusal with its reason
 ArduCopter's source (``../shared/sitl/README.md``):
 
 - boot: STABILIZE, disarmed, landed. The estimator is ready at ``estimator_start_s`` (simulated
-  time); until then arming fails with "PreArm: Need Position Estimate", and GUIDED, LOITER, RTL,
-  BRAKE and SMART_RTL cannot be entered;
+  time); until then arming fails with "Arm: Need Position Estimate" (the words SITL uses on an
+  arming attempt), and an armed vehicle cannot enter GUIDED, LOITER, RTL, BRAKE or SMART_RTL
+  (disarmed, any mode is accepted, as on SITL);
 - DO_SET_MODE (param1 with the custom-mode flag, param2 the mode) and ARM_DISARM are answered as
   ArduCopter does; home is set where the vehicle arms;
 - armed on the ground with no take-off for DISARM_DELAY s → it disarms itself;
-- GUIDED: MAV_CMD_NAV_TAKEOFF climbs to param7 m above home (landed state TAKEOFF, then IN_AIR);
+- GUIDED: MAV_CMD_NAV_TAKEOFF climbs to param7 m above home after a 2 s spool-up (landed state
+  TAKEOFF, then IN_AIR); in GUIDED_NOGPS it is ACCEPTED and does nothing;
   velocity setpoints are not acted on while landed; after GUID_TIMEOUT s without one the vehicle
   stops (zero velocity);
 - GUIDED / GUIDED_NOGPS: SET_ATTITUDE_TARGET with all body rates or none (type_mask 7: the yaw
@@ -25,7 +27,7 @@ ArduCopter's source (``../shared/sitl/README.md``):
   (level, zero climb). Landed and armed, a climb rate > 0 takes off. After GUID_TIMEOUT s without
   a target it levels with zero climb and keeps its yaw (``ModeGuided::angle_control_run``);
 - LAND: descends in place (WPNAV_SPEED_DN above LAND_ALT_LOW, then LAND_SPEED), touches down,
-  detects the landing after ``land_detect_s`` and disarms; LOITER and BRAKE hold the position;
+  detects the landing after ``land_detect_s`` (1.5 s) and disarms ``land_disarm_s`` (0.5 s) later; LOITER and BRAKE hold the position;
 - RTL / SMART_RTL: climb to RTL_ALT, fly home, descend and land (SMART_RTL is flown as a straight
   return here, but the heartbeat says SMART_RTL);
 - GCS failsafe (``Copter::failsafe_gcs_check``): FS_GCS_ENABLE ≠ 0, a heartbeat seen once from
@@ -86,8 +88,10 @@ class VirtualAutopilot:
         estimator_start_s: simulated time from which the estimator is ready (pre-arm passes).
         max_tilt_rad: tilt the vehicle's own position and velocity controllers may use.
         max_yaw_rate_radps: yaw rate its heading controller may use.
-        land_detect_s: on the ground this long before the landing is detected
-            (LAND_DETECTOR_TRIGGER_SEC, 1 s).
+        land_detect_s: on the ground this long before the landing is detected (measured on
+            SITL: landed state ON_GROUND 1.5 s after the touch-down).
+        land_disarm_s: LAND (and RTL) disarm this long after the landing is detected, once the
+            motors have spooled down (measured: "Disarming motors" 2.1 s after the touch-down).
         land_pause_s: a failsafe LAND waits this long before descending (LAND_WITH_DELAY_MS).
         velocity_lag_s: time constant of a velocity airframe, used to fly attitude targets on it.
         velocity_gain_rad_per_mps: tilt per m/s of velocity error, when an attitude airframe flies
@@ -102,7 +106,8 @@ class VirtualAutopilot:
     estimator_start_s: float = 3.0
     max_tilt_rad: float = math.radians(15.0)
     max_yaw_rate_radps: float = math.radians(90.0)
-    land_detect_s: float = 1.0
+    land_detect_s: float = 1.5
+    land_disarm_s: float = 0.5
     land_pause_s: float = 4.0
     velocity_lag_s: float = 0.3
     velocity_gain_rad_per_mps: float = 0.2
@@ -369,7 +374,7 @@ class VirtualAutopilot:
                 return ap.MAV_RESULT_ACCEPTED
             forced = abs(p[1] - ap.FORCE_ARM_MAGIC) < 0.5
             if not forced and not self.estimator_ready(t_s):
-                text = "PreArm: Need Position Estimate"
+                text = "Arm: Need Position Estimate"
                 self._text(ap.MAV_SEVERITY_CRITICAL, text)
                 self._refuse(t_s, what, Refusal.ESTIMATOR_NOT_READY, text)
                 return ap.MAV_RESULT_FAILED
@@ -379,6 +384,7 @@ class VirtualAutopilot:
                 self._refuse(t_s, what, Refusal.MODE_NOT_ARMABLE, text)
                 return ap.MAV_RESULT_FAILED
             self.armed = True
+            self._text(ap.MAV_SEVERITY_INFO, "Arming motors")
             self.flight = "ground"
             self.landed_since_s = t_s
             self.home_enu_m = None  # set at the next step, where the vehicle is
@@ -400,6 +406,7 @@ class VirtualAutopilot:
 
     def _disarm(self, t_s: float, why: str) -> None:
         self.armed = False
+        self._text(ap.MAV_SEVERITY_INFO, "Disarming motors")
         self.flight = "ground"
         self.target_kind = "none"
         self._event(t_s, why)
@@ -410,7 +417,8 @@ class VirtualAutopilot:
             self._text(ap.MAV_SEVERITY_WARNING, f"Mode change to {mode} failed: unknown mode")
             self._refuse(t_s, what, Refusal.UNKNOWN_MODE, f"mode {mode}")
             return False
-        if mode in ap.NEEDS_POSITION and not self.estimator_ready(t_s):
+        # Copter::set_mode: disarmed, any mode may be entered (the arming checks judge it later)
+        if mode in ap.NEEDS_POSITION and self.armed and not self.estimator_ready(t_s):
             text = f"Mode change to {ap.MODE_NAMES[mode]} failed: requires position"
             self._text(ap.MAV_SEVERITY_WARNING, text)
             self._refuse(t_s, what, Refusal.ESTIMATOR_NOT_READY, text)
@@ -433,7 +441,7 @@ class VirtualAutopilot:
         if not self.armed:
             self._refuse(t_s, what, Refusal.DISARMED)
             return ap.MAV_RESULT_FAILED
-        if self.custom_mode != ap.GUIDED:
+        if self.custom_mode not in ap.GUIDED_MODES:
             self._refuse(t_s, what, Refusal.TAKEOFF_NOT_GUIDED, f"mode {self.mode_name()}")
             return ap.MAV_RESULT_FAILED
         if not self.land_complete:
@@ -442,6 +450,11 @@ class VirtualAutopilot:
         if not (math.isfinite(height_m) and height_m > 0):
             self._refuse(t_s, what, Refusal.TAKEOFF_BAD_ALTITUDE, f"altitude {height_m}")
             return ap.MAV_RESULT_FAILED
+        if self.custom_mode == ap.GUIDED_NOGPS:
+            # ACKed ACCEPTED (measured on SITL), but ModeGuidedNoGPS::run runs only the angle
+            # controller: nothing happens until an attitude target climbs
+            self._event(t_s, f"take-off to {height_m:.2f} m accepted, not flown in GUIDED_NOGPS")
+            return ap.MAV_RESULT_ACCEPTED
         self.takeoff_height_m = float(height_m)
         self.takeoff_start_s = t_s
         self.flight = "takeoff"
@@ -504,20 +517,20 @@ class VirtualAutopilot:
             self.landed_since_s = t_s
             self.target_kind = "none"
             self._event(t_s, "landed")
-            if self.custom_mode in (ap.LAND, ap.RTL, ap.SMART_RTL):
-                self._disarm(t_s, "landed, disarmed")
+
 
     def _auto_disarm(self, t_s: float) -> None:
         if not self.armed or self.flight != "ground":
             return
-        if self.custom_mode == ap.LAND:  # ModeLand::run: landed and idle → disarm
-            self._disarm(t_s, "landed, disarmed")
+        if self.custom_mode in (ap.LAND, ap.RTL, ap.SMART_RTL):
+            # ModeLand::run: landed and the motors spooled down to idle → disarm
+            if t_s - self.landed_since_s >= self.land_disarm_s - 1e-9:
+                self._disarm(t_s, "landed, disarmed")
             return
         delay = self.params.get("DISARM_DELAY", 10.0)
         if delay <= 0:
             return
         if t_s - self.landed_since_s >= delay - 1e-9:
-            self._text(ap.MAV_SEVERITY_INFO, "Disarming motors (DISARM_DELAY)")
             self._disarm(t_s, "auto disarm (DISARM_DELAY)")
 
     def _failsafe(self, t_s: float) -> None:

@@ -9,7 +9,8 @@ its own system id (``first_system_id + i``). Point a FLEET.yaml at them with
 Streams, as the SITL firmware on SERIAL1: only HEARTBEAT (1 Hz) until asked.
 ``MAV_CMD_SET_MESSAGE_INTERVAL`` (param1 message id, param2 interval µs; 0 = default rate,
 −1 = off) is ACKed ACCEPTED and starts the stream; ``MAV_CMD_REQUEST_MESSAGE`` (param1 id) is
-ACKed ACCEPTED and sends the message once. Unknown ids are DENIED. Messages: SYS_STATUS (bit 28,
+ACKed ACCEPTED and sends the message once. Unknown ids: DENIED (interval) and FAILED (request),
+as measured on SITL. Messages: SYS_STATUS (bit 28,
 pre-arm check, healthy once the estimator is ready), ATTITUDE, LOCAL_POSITION_NED,
 GLOBAL_POSITION_INT, GPS_GLOBAL_ORIGIN, BATTERY_STATUS, AUTOPILOT_VERSION (request only),
 EKF_STATUS_REPORT, HOME_POSITION, EXTENDED_SYS_STATE. ``streams_on_boot=True`` streams the old
@@ -445,11 +446,12 @@ class VirtualDrones:
         if command == ap.MAV_CMD_REQUEST_MESSAGE:
             if msg_id not in ap.REQUESTABLE:
                 pilot._refuse(t, what, ap.Refusal.UNKNOWN_MESSAGE_ID, f"message {msg_id}")
-                return ap.MAV_RESULT_DENIED
+                return ap.MAV_RESULT_FAILED
             v.once.add(msg_id)
             return ap.MAV_RESULT_ACCEPTED
         if msg_id not in ap.STREAMABLE:
             pilot._refuse(t, what, ap.Refusal.UNKNOWN_MESSAGE_ID, f"message {msg_id}")
+            pilot.statustexts.append((ap.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id})"))
             return ap.MAV_RESULT_DENIED
         interval_us = float(p[1])
         if interval_us < 0:
@@ -484,16 +486,17 @@ class VirtualDrones:
         ready = pilot.estimator_ready(t)
         started = t >= pilot.estimator_start_s
         if msg_id == ap.MSG_HEARTBEAT:
+            # 89 disarmed, 217 armed, whatever the mode (measured on SITL)
             base = ap.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | ap.MAV_MODE_FLAG_STABILIZE_ENABLED \
-                | ap.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-            if pilot.custom_mode in (ap.GUIDED, ap.LOITER, ap.RTL, ap.BRAKE, ap.SMART_RTL, ap.AUTO):
-                base |= ap.MAV_MODE_FLAG_GUIDED_ENABLED
+                | ap.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | ap.MAV_MODE_FLAG_GUIDED_ENABLED
             if pilot.armed:
                 base |= ap.MAV_MODE_FLAG_SAFETY_ARMED
             # GCS_MAVLINK_Copter::vehicle_system_status: CRITICAL on a failsafe, STANDBY while
             # landed (armed or not), else ACTIVE
             state = (ap.MAV_STATE_CRITICAL if pilot.gcs_failsafe
                      else ap.MAV_STATE_STANDBY if pilot.land_complete else ap.MAV_STATE_ACTIVE)
+            if t < min(ap.BOOT_S, pilot.estimator_start_s) and not pilot.armed:
+                state = ap.MAV_STATE_BOOT
             mav.heartbeat_send(ap.MAV_TYPE_QUADROTOR, ap.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                pilot.custom_mode, state)
         elif msg_id == ap.MSG_LOCAL_POSITION_NED:

@@ -141,7 +141,7 @@ def test_arming_before_the_estimator_is_ready_fails_with_a_prearm_text() -> None
     assert not r.ap.estimator_ready(r.t)
     assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_FAILED
     assert r.ap.refused(Refusal.ESTIMATOR_NOT_READY) == 1
-    assert any(text.startswith("PreArm:") for _, text in r.ap.statustexts)
+    assert any(text.startswith("Arm: ") for _, text in r.ap.statustexts)  # as SITL says it
     assert not r.ap.armed
     r.run(1.05)
     assert r.ap.estimator_ready(r.t)
@@ -181,11 +181,15 @@ def test_do_set_mode_is_accepted_and_the_heartbeat_mode_follows(mode: int) -> No
     assert r.ap.custom_mode == mode
 
 
-def test_modes_that_need_a_position_are_refused_before_the_estimator_is_ready() -> None:
+def test_modes_that_need_a_position_are_refused_armed_before_the_estimator_is_ready() -> None:
     r = Rig(estimator_start_s=5.0)
+    assert r.mode(ap.GUIDED) == ap.MAV_RESULT_ACCEPTED  # disarmed: any mode (measured on SITL)
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_FAILED  # but no arming
+    r.mode(ap.STABILIZE)
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, ap.FORCE_ARM_MAGIC) == ap.MAV_RESULT_ACCEPTED
     for mode in (ap.GUIDED, ap.LOITER, ap.RTL):
         assert r.mode(mode) == ap.MAV_RESULT_FAILED
-    assert r.ap.refused(Refusal.ESTIMATOR_NOT_READY) == 3
+    assert r.ap.refused(Refusal.ESTIMATOR_NOT_READY) == 4
     assert r.mode(ap.GUIDED_NOGPS) == ap.MAV_RESULT_ACCEPTED  # no position needed
     assert r.mode(ap.LAND) == ap.MAV_RESULT_ACCEPTED
 
@@ -367,7 +371,7 @@ def test_nav_takeoff_refusals() -> None:
     r.ready()
     r.mode(ap.GUIDED)
     assert r.cmd(ap.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0) == ap.MAV_RESULT_FAILED
-    r.mode(ap.GUIDED_NOGPS)
+    r.mode(ap.STABILIZE)
     r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM)
     assert r.cmd(ap.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0) == ap.MAV_RESULT_FAILED
     r.mode(ap.GUIDED)
@@ -378,6 +382,16 @@ def test_nav_takeoff_refusals() -> None:
     r2.airborne_in_guided()
     assert r2.cmd(ap.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0) == ap.MAV_RESULT_FAILED
     assert r2.ap.refused(Refusal.TAKEOFF_IN_AIR) == 1
+
+
+def test_nav_takeoff_in_guided_nogps_is_accepted_but_not_flown() -> None:
+    r = Rig()
+    r.ready()
+    r.mode(ap.GUIDED_NOGPS)
+    r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM)
+    assert r.cmd(ap.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0) == ap.MAV_RESULT_ACCEPTED  # SITL
+    r.run(3.0)
+    assert r.on_ground and r.ap.landed_state() == ap.LANDED_ON_GROUND
 
 
 def test_velocity_setpoint_refusals() -> None:
@@ -426,9 +440,11 @@ def test_land_descends_touches_down_and_disarms_by_itself() -> None:
     r.until(lambda rr: rr.on_ground, 10.0)
     touchdown = r.t
     assert r.ap.armed and r.ap.landed_state() == ap.LANDED_LANDING
+    r.until(lambda rr: rr.ap.landed_state() == ap.LANDED_ON_GROUND, 3.0)
+    assert r.t - touchdown == pytest.approx(1.5, abs=DT_S + 1e-6)  # SITL: 1.5 s
+    assert r.ap.armed
     r.until(lambda rr: not rr.ap.armed, 3.0)
-    assert 0.9 <= r.t - touchdown <= 2.0
-    assert r.ap.landed_state() == ap.LANDED_ON_GROUND
+    assert r.t - touchdown == pytest.approx(2.0, abs=DT_S + 1e-6)  # SITL: 2.1 s
     assert np.linalg.norm(r.sim.state.pose()[0, :2] - x0) < 0.1  # in place
     states = [h[3] for h in r.history]
     assert states[-1] == ap.LANDED_ON_GROUND
@@ -640,7 +656,7 @@ def test_only_heartbeats_until_a_message_interval_is_set(wire: Wire) -> None:
 
 def test_unknown_message_ids_are_denied(wire: Wire) -> None:
     assert wire.command(ap.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100_000) == ap.MAV_RESULT_DENIED
-    assert wire.command(ap.MAV_CMD_REQUEST_MESSAGE, 9999) == ap.MAV_RESULT_DENIED
+    assert wire.command(ap.MAV_CMD_REQUEST_MESSAGE, 9999) == ap.MAV_RESULT_FAILED  # measured
     assert wire.vd.refusal_counts()[0] == {Refusal.UNKNOWN_MESSAGE_ID: 2}
 
 
@@ -674,7 +690,7 @@ def test_estimator_flags_and_prearm_bit_before_and_after_start(wire: Wire) -> No
     assert not wire.last("SYS_STATUS").onboard_control_sensors_health & ap.SENSOR_PREARM_CHECK
     assert wire.command(ap.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ap.MAV_RESULT_FAILED
     assert wire.wait(lambda: wire.last("STATUSTEXT") is not None)
-    assert wire.last("STATUSTEXT").text.startswith("PreArm:")
+    assert wire.last("STATUSTEXT").text.startswith("Arm: ")
     wire.pump(1.0)
     assert wire.last("EKF_STATUS_REPORT").flags == ap.EKF_FLAGS_HEALTHY == 0b1100111111
     assert wire.last("SYS_STATUS").onboard_control_sensors_health & ap.SENSOR_PREARM_CHECK
