@@ -689,36 +689,32 @@ def build_batch(
         sdir = cat(parts_dir)
         sfree = cat(parts_free)
         sbside = cat(parts_bside)
-        index = None  # the rows kept, in drone order (one gather per array for pruning and order)
+        sidestepping = owner.size and (config.sidestep_gain > 0
+                                       or (config.avoidance != "none" and config.avoidance_sidestep_gain > 0))
+        m_box = None
         if config.prune_redundant and owner.size:
-            # Exact: a row that every v in the hard box satisfies can never bind or need slack.
-            keep = rows.min_over_box(a, np.take(box_rot[:, 0, 0], owner), np.take(box_rot[:, 0, 1], owner),
-                                     np.take(lo[:, :3], owner, axis=0), np.take(hi[:, :3], owner, axis=0)) < b
-            index = np.flatnonzero(keep)
-        kept_owner = owner if index is None else np.take(owner, index)
-        if kept_owner.size > 1 and np.any(kept_owner[1:] < kept_owner[:-1]):
-            order = np.argsort(kept_owner, kind="stable")
-            index = order if index is None else np.take(index, order)
-        if index is not None:
-            owner, a, b, skind, sref, sdir, sfree, sbside = (
-                np.take(x, index, axis=0) for x in (owner, a, b, skind, sref, sdir, sfree, sbside))
-        if owner.size and (config.sidestep_gain > 0 or (config.avoidance != "none" and config.avoidance_sidestep_gain > 0)):
-            # The throttle is measured at v_pid brought into the hard box: there every pruned row is
-            # satisfied, so the sidestep does not depend on pruning (exactness is kept).
+            m_box = rows.min_over_box(a, np.take(box_rot[:, 0, 0], owner), np.take(box_rot[:, 0, 1], owner),
+                                      np.take(lo[:, :3], owner, axis=0), np.take(hi[:, :3], owner, axis=0))
+        if sidestepping:
+            # The right-hand rule runs before exact pruning, on every row whose side rule can be
+            # throttled somewhere in the hard box (min_over_box(a) < b_side): an avoidance row's
+            # b_side can exceed its b (inside the radius it is n̂·v_j less the dead band), so a row
+            # pruning drops from the LP can still push the target (pruning first moved v_pid by up
+            # to 0.3 m/s). The throttle is measured at v_pid brought into the hard box.
             v_ref = rows.clip_to_box(v_pid[:, :3], box_rot, lo[:, :3], hi[:, :3])
             sidestep_unsure = np.linalg.norm(v_ref, axis=1) > speed + 1e-9
-            peer = skind == int(Active.PEER)
             scale = 1.0 if config.safety_model == "velocity" else config.dt_s
             v_pid = v_pid.copy()
             avoid = skind == int(Active.AVOID)
-            # per-row gain / scale back to m/s (avoidance rows carry their weight w/ω)
-            row_scale = np.where(avoid, config.avoidance_weight / config.omega, scale)
-            row_gain = np.where(avoid, config.avoidance_sidestep_gain, config.sidestep_gain)
-            peer = peer | avoid
+            peer = (skind == int(Active.PEER)) | avoid
+            if m_box is not None:
+                peer &= m_box < sbside
             sel = np.flatnonzero(peer)
-            gain = np.take(row_gain, sel)
+            avoid_sel = np.take(avoid, sel)
+            # per-row gain / scale back to m/s (avoidance rows carry their weight w/ω)
+            gain = np.where(avoid_sel, config.avoidance_sidestep_gain, config.sidestep_gain)
+            s_scale = np.where(avoid_sel, config.avoidance_weight / config.omega, scale)
             s_owner, s_a, s_b = np.take(owner, sel), np.take(a, sel, axis=0) * gain[:, None], np.take(sbside, sel) * gain
-            s_scale = np.take(row_scale, sel)
             if SIDESTEP_LIVE_ROWS_ONLY:
                 # a row v_ref satisfies adds exactly 0 to the push: hand add_sidestep only the others
                 # (same excess expression as add_sidestep's; NaN kept)
@@ -730,10 +726,24 @@ def build_batch(
                               free_side=np.take(sfree, sel))
             if config.cap_target_speed:
                 v_pid = _cap_horizontal(v_pid, p.max_horizontal_speed_mps)
-        if config.slide and owner.size:
+        index = None  # the rows kept, in drone order (one gather per array for pruning and order)
+        if m_box is not None:
+            # Exact: a row that every v in the hard box satisfies can never bind or need slack.
+            index = np.flatnonzero(m_box < b)
+        kept_owner = owner if index is None else np.take(owner, index)
+        if kept_owner.size > 1 and np.any(kept_owner[1:] < kept_owner[:-1]):
+            order = np.argsort(kept_owner, kind="stable")
+            index = order if index is None else np.take(index, order)
+        if index is not None:
+            owner, a, b, skind, sref = (np.take(x, index, axis=0) for x in (owner, a, b, skind, sref))
+        if config.slide:
             # from v_pid in the hard box, where every pruned row holds (exactness is kept)
             x0 = rows.clip_to_box(v_pid[:, :3], box_rot, lo[:, :3], hi[:, :3])
-            target, moved = rows.slide_target(x0, owner, a, b, box_rot, lo, hi)
+            target, moved, reach = rows.slide_target(x0, owner, a, b, box_rot, lo, hi, return_reach=True)
+            # the slide tests rows at points up to `reach` fast (x0 for every drone, rows or not): a
+            # peer beyond the search radius holds only up to `speed`, so a faster point forces the
+            # full search, as a faster optimum does (exactness)
+            sidestep_unsure |= reach > speed + 1e-9
             if moved.any():
                 v_pid = v_pid.copy()
                 v_pid[moved, :3] = target[moved]
@@ -743,6 +753,11 @@ def build_batch(
         b = np.zeros(0)
         skind = np.zeros(0, np.int64)
         sref = np.zeros(0, np.int64)
+        if shared.n and (config.slide or config.sidestep_gain > 0 or config.avoidance_sidestep_gain > 0):
+            # no row within the search: the target shaping would have tested the rows beyond it at
+            # v_pid in the box, which hold only up to `speed`
+            x0 = rows.clip_to_box(v_pid[:, :3], box_rot, lo[:, :3], hi[:, :3])
+            sidestep_unsure = np.sqrt(np.einsum("nj,nj->n", x0, x0)) > speed + 1e-9
     offsets = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int64)
 
     batch = LPBatch(

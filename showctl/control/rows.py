@@ -519,8 +519,8 @@ SLIDE_ROUNDS = 3
 
 def slide_target(
     x0: np.ndarray, owner: np.ndarray, a: np.ndarray, b: np.ndarray, box_rot: np.ndarray, lo: np.ndarray,
-    hi: np.ndarray, rounds: int = SLIDE_ROUNDS, tol: float = 1e-9,
-) -> tuple[np.ndarray, np.ndarray]:
+    hi: np.ndarray, rounds: int = SLIDE_ROUNDS, tol: float = 1e-9, return_reach: bool = False,
+) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The point nearest x0 (Euclidean) on the rows a·v ≥ b, found by a small active set.
 
     ORCA chooses the velocity nearest the preferred one inside its half-planes; an L1 tracking
@@ -540,13 +540,17 @@ def slide_target(
         owner: (m,) drone of each row, ascending; a: (m, 3); b: (m,) rows a·v ≥ b (any scale).
         box_rot, lo, hi: (N, 3, 3), (N, ≥3), (N, ≥3) the hard box.
     Returns:
-        ((N, 3) targets, (N,) bool whether a row moved the target).
+        ((N, 3) targets, (N,) bool whether a row moved the target), and with ``return_reach``
+        (N,) the largest speed ‖x‖ of the points at which the drone's rows were tested (x0 and
+        the points of later rounds): rows that hold for every v up to that speed cannot change
+        the result (the builder's peer search relies on it).
     """
     n = x0.shape[0]
     x = x0.copy()
     moved = np.zeros(n, dtype=bool)
+    reach = np.sqrt(np.einsum("nj,nj->n", x0, x0)) if return_reach else None
     if owner.size == 0:
-        return x, moved
+        return (x, moved, reach) if return_reach else (x, moved)
     norm = np.sqrt(np.einsum("mj,mj->m", a, a))
     ok = norm > 1e-12
     inv = np.where(ok, 1.0 / np.where(ok, norm, 1.0), 0.0)
@@ -569,6 +573,9 @@ def slide_target(
             keep = np.flatnonzero(r0 + np.take(dist, owner) > tol)
             if keep.size == 0:
                 break
+            if return_reach:
+                g = np.flatnonzero(going)
+                np.maximum.at(reach, g, np.sqrt(np.einsum("nj,nj->n", x[g], x[g])))
             rows_idx, own = keep, np.take(owner, keep)
             res = np.take(b_u, keep) - np.einsum("mj,mj->m", np.take(a, keep, axis=0),
                                                  np.take(x, own, axis=0)) * np.take(inv, keep)
@@ -595,7 +602,7 @@ def slide_target(
         moved[drones] = True
         xd, active[drones], count[drones] = _project_active(x0[drones], active[drones], count[drones], unit, b_u)
         x[drones] = clip_to_box(xd, box_rot[drones], lo3[drones], hi3[drones])
-    return x, moved
+    return (x, moved, reach) if return_reach else (x, moved)
 
 
 class _UnitRows:

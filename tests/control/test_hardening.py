@@ -17,6 +17,9 @@ from showctl.stage import Geofence, Stage
 
 from .conftest import single
 
+OBJ_TOL = 1e-5
+"""ω (1000) × HiGHS' feasibility tolerance, plus rounding (as in test_properties.py)."""
+
 
 class _FastThenRaising(Backend):
     """First solve: the box corner farthest from 0 (feasible, faster than any first peer search);
@@ -95,3 +98,146 @@ def test_paper_stage_settings_give_the_paper_controller():
     # a stage that asks for only part of the paper's LP keeps showctl's feed-forward
     part = stage.model_copy(update={"avoidance": None})
     assert ControllerConfig.from_stage(part, prof).feedforward
+
+
+@pytest.mark.parametrize("prune", [True, False])
+@pytest.mark.parametrize("bad", ["position", "stamp", "velocity", "intent", "margin"])
+def test_non_finite_peer_is_left_out_and_reported(config, prune, bad):
+    # defect 6: dropped silently with pruning, "model error" without; now one behaviour
+    cfg = config.model_copy(update={"prune_redundant": prune, "peer_model": "relative"})
+    pos = np.array([[1.5, 0, 2.0], [-1.6, 0, 2.0]])
+    vel = np.zeros((2, 3))
+    intents = np.zeros((2, 3))
+    stamps = np.zeros(2)
+    margin = np.zeros(2)
+    {"position": pos, "velocity": vel, "intent": intents}.get(bad, np.zeros((2, 3)))[0, 0] = np.nan
+    if bad == "stamp":
+        stamps[0] = np.nan
+    if bad == "margin":
+        margin[0] = np.inf
+    shared = SharedStates(np.array([1, 2]), pos, stamps, vel, margin, intents)
+    inp = ControlInputs(0.0, np.array([0]), np.array([[0, 0, 2.0, 0]]), np.zeros((1, 4)), np.zeros(1),
+                        np.array([[0, 0, 2.0, 0]]), np.zeros((1, 4)), shared)
+    r = LPController(cfg).step(inp)
+    assert r.status[0] == LPStatus.OPTIMAL, r.reasons[0]
+    assert r.peer_faults.ids.tolist() == [1]
+    assert "peer 1" in r.peer_faults.reasons[0] and "localization fault" in r.peer_faults.reasons[0]
+    refs = r.batch.problem(0).soft_ref.tolist()
+    assert 2 in refs  # the good peer is kept
+    if bad in ("position", "stamp", "margin"):
+        assert 1 not in refs  # nowhere to put it: left out
+    assert np.isfinite(r.command).all()
+
+
+def _dense_inputs(seed: int, n: int = 40):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-3, 3, (n, 3)) + [0, 0, 15]
+    pose = np.column_stack([pos, rng.uniform(-np.pi, np.pi, n)])
+    vel = np.column_stack([rng.normal(0, 3.0, (n, 3)), np.zeros(n)])
+    dpose = pose.copy()
+    dpose[:, :3] += rng.normal(0, 2.0, (n, 3))
+    dvel = np.column_stack([rng.normal(0, 3.0, (n, 3)), np.zeros(n)])
+    v = vel[:, :3]
+    shared = SharedStates(np.arange(n), pos, np.zeros(n), v, None, v + rng.normal(0, 1.0, v.shape))
+    return ControlInputs(0.0, np.arange(n), pose, vel, np.zeros(n), dpose, dvel, shared)
+
+
+@pytest.mark.parametrize("seed", [2, 12, 40, 45])
+def test_pruning_leaves_the_tracking_target_alone(seed):
+    # defect 2: an avoidance row that holds over the whole hard box can still throttle the
+    # right-hand rule's reference (its side rule measures against b_side, not b): pruning before
+    # the sidestep moved v_pid (by 0.32 m/s for one drone of seed 12)
+    cfg = ControllerConfig(d_safe_m=1.1)
+    inp = _dense_inputs(seed)
+    pruned, _, _ = build_batch(inp, cfg)
+    full, _, _ = build_batch(inp, cfg.model_copy(update={"prune_redundant": False}))
+    np.testing.assert_allclose(pruned.v_pid, full.v_pid, rtol=0, atol=1e-12)
+
+
+def _scenario_inputs(sc, frac: float, rng: np.random.Generator) -> ControlInputs:
+    """A perturbed state of a bench safety scenario at a share ``frac`` of its move: positions and
+    velocities off the nominal ones, shared velocities and intents that differ from them."""
+    show = sc.show
+    t0, t1 = show.start_s, float(np.max(sc.nominal_s))
+    t = t0 + frac * (t1 - t0)
+    traj = show.trajectories
+    dpose, dvel, dacc = traj.evaluate(t, 0), traj.evaluate(t, 1), traj.evaluate(t, 2)
+    n = show.n_drones
+    pose = dpose + np.column_stack([rng.normal(0, 0.4, (n, 3)), rng.normal(0, 0.2, n)])
+    vel = dvel + np.column_stack([rng.normal(0, 0.5, (n, 3)), rng.normal(0, 0.1, n)])
+    stale = rng.uniform(size=n) < 0.1
+    stamps = np.where(stale, t - 1.0, t)
+    intents = vel[:, :3] + rng.normal(0, 0.3, (n, 3))
+    shared = SharedStates(np.arange(n), pose[:, :3], stamps, vel[:, :3], None, intents)
+    return ControlInputs(t, np.arange(n), pose, vel, stamps, dpose, dvel, shared, dacc)
+
+
+def _safety_scenarios():
+    from showctl.scenarios.library import safety_scenarios
+
+    return {sc.name: sc for sc in safety_scenarios()}
+
+
+def _rows_by_key(problem):
+    keys = problem.soft_kind.astype(np.int64) * 1_000_000 + problem.soft_ref.astype(np.int64)
+    return {int(k): (problem.soft_a[r], problem.soft_b[r]) for r, k in enumerate(keys)}
+
+
+@pytest.mark.parametrize("name", ["swap8", "swap24", "swap100", "lines_crossing", "line_together",
+                                  "failed_in_path", "late_start", "random_goals"])
+@pytest.mark.parametrize("controller", ["showctl", "paper"])
+def test_pruning_is_exact_on_the_bench_safety_scenarios(name, controller):
+    # defect 2: with and without pruning, the same LP (the same target and box; every row pruning
+    # drops holds over the whole box), so the same optimal objective (1e-9, solved exactly by
+    # vertex enumeration) and, where the optimum is unique, the same command — on perturbed states
+    # of every scenario of bench safety, through the controller's peer search and re-solve
+    from showctl.control.rows import min_over_box
+
+    scenarios = _safety_scenarios()
+    if name not in scenarios:
+        pytest.fail(f"bench safety has no scenario {name!r}; it has {sorted(scenarios)}")
+    sc = scenarios[name]
+    cfg = ControllerConfig.from_stage(sc.show.stage, sc.show.profile)
+    if controller == "paper":
+        cfg = cfg.model_copy(update=PAPER_LP)
+    pruned_ctl = LPController(cfg, "vertex")
+    full_ctl = LPController(cfg.model_copy(update={"prune_redundant": False}), "vertex")
+    rng = np.random.default_rng(sum(map(ord, name)))
+    for frac in (0.3, 0.45):
+        inp = _scenario_inputs(sc, frac, rng)
+        pruned, full = pruned_ctl.step(inp), full_ctl.step(inp)
+        assert np.all(pruned.status == LPStatus.OPTIMAL) and np.all(full.status == LPStatus.OPTIMAL)
+        np.testing.assert_allclose(pruned.batch.v_pid, full.batch.v_pid, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(pruned.batch.lo, full.batch.lo)
+        np.testing.assert_array_equal(pruned.batch.hi, full.batch.hi)
+        for i in range(inp.n):
+            p_pr, p_full = pruned.batch.problem(i), full.batch.problem(i)
+            kept, every = _rows_by_key(p_pr), _rows_by_key(p_full)
+            assert set(kept) <= set(every)
+            for k, (a, b) in kept.items():
+                np.testing.assert_array_equal(a, every[k][0])
+                assert b == every[k][1]
+            gone = [every[k] for k in set(every) - set(kept)]
+            if gone:
+                a = np.array([g[0] for g in gone])
+                b = np.array([g[1] for g in gone])
+                r = len(gone)
+                m = min_over_box(a, np.full(r, p_full.box_rot[0, 0]), np.full(r, p_full.box_rot[0, 1]),
+                                 np.tile(p_full.lo[:3], (r, 1)), np.tile(p_full.hi[:3], (r, 1)))
+                # each holds for every v of the box (exact pruning), or for every v as fast as the
+                # peer search assumed, which the optimum is not faster than (the search radius)
+                s_i = pruned.batch.speed_searched[i]
+                in_ball = (s_i >= 0) & (-np.linalg.norm(a, axis=1) * s_i >= b - 1e-9)
+                assert np.all((m >= b) | in_ball)
+                if not np.all(m >= b):
+                    assert np.linalg.norm(pruned.velocity[i, :3]) <= s_i + 1e-9
+            # the pruned optimum costs the same in the full LP (every dropped row holds there) ...
+            assert p_full.objective(pruned.velocity[i]) == pytest.approx(pruned.objective[i], rel=1e-12, abs=1e-9)
+        # ... and the two solves agree: exactly where vertex enumeration solved both, within ω × the
+        # fallback's (HiGHS) feasibility tolerance where a crowded drone went to it
+        np.testing.assert_allclose(pruned.objective, full.objective, rtol=1e-9, atol=OBJ_TOL)
+        for i in np.flatnonzero(np.abs(pruned.command - full.command).max(axis=1) > 1e-9):
+            # commands differ only where the optimum is not unique: each is optimal for the full LP
+            p_full = full.batch.problem(i)
+            assert p_full.objective(pruned.velocity[i]) == pytest.approx(full.objective[i], rel=1e-9, abs=OBJ_TOL)
+            assert p_full.hard_violation(pruned.velocity[i]) <= 1e-9
