@@ -16,14 +16,14 @@ from showctl.control.backends import Backend, get_backend
 from showctl.control.build import build_batch
 from showctl.control.config import ControllerConfig
 from showctl.control.fallback import braking_command
-from showctl.control.inputs import ControlInputs
+from showctl.control.inputs import ControlInputs, PeerFaults, finite_peers
 from showctl.control.problem import ACTIVE_TOL, LPBatch
 from showctl.records import Active, LPStatus
 
 FEASIBILITY_TOL = 1e-6
+"""A backend's v may exceed a hard bound by this much (m/s) before it is refused."""
 SPEED_GUESS_MARGIN_MPS = 0.3
 """Added to the drone's current and desired speeds for the first peer search."""
-"""A backend's v may exceed a hard bound by this much (m/s) before it is refused."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,9 @@ class StepResult:
     batch: LPBatch
     build_time_s: float
     solve_total_s: float
+    peer_faults: PeerFaults | None = None
+    """Shared rows that were not finite (localization faults of those peers; see
+    inputs.finite_peers): left out, or taken as peers that share no velocity."""
 
     @property
     def n(self) -> int:
@@ -154,6 +157,9 @@ class LPController:
         prof = cfg.profile
         n = inputs.n
         t0 = time.perf_counter()
+        shared, peer_faults = finite_peers(inputs.shared)
+        if shared is not inputs.shared:
+            inputs = replace(inputs, shared=shared)
         guess = None
         if cfg.prune_redundant:
             # search peers for the speed the drone is likely to fly; verified after the solve
@@ -275,5 +281,5 @@ class LPController:
             command=command, velocity=velocity, status=status, objective=objective, active=active,
             max_slack=max_slack, n_constraints=counts.astype(np.int64),
             solve_time_s=solve_times + per_drone_build, fresh=fresh, reasons=tuple(reasons),
-            batch=batch, build_time_s=build_s, solve_total_s=solve_total,
+            batch=batch, build_time_s=build_s, solve_total_s=solve_total, peer_faults=peer_faults,
         )

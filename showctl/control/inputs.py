@@ -139,3 +139,65 @@ class ControlInputs:
             desired_velocity=np.asarray(desired_velocity, float).reshape(1, 4),
             shared=shared,
         )
+
+
+@dataclass(frozen=True)
+class PeerFaults:
+    """Shared rows whose data is not finite: each is a localization fault of that peer.
+
+    Attributes:
+        ids: (K,) the peers' ids.
+        reasons: K texts ("peer 3: shared position not finite (localization fault); left out").
+        dropped: (K,) bool, True when the row is left out of every LP (no finite position, stamp or
+            margin: the peer cannot be placed); False when only its velocity or intent is not
+            finite (the peer is then treated as sharing none: the paper's static peer).
+    """
+
+    ids: np.ndarray
+    reasons: tuple[str, ...]
+    dropped: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.ids.size)
+
+
+def finite_peers(shared: SharedStates) -> tuple[SharedStates, PeerFaults]:
+    """The shared states every drone's LP is built from, and the faults found in them.
+
+    One rule for every path (pruned or not, any backend): a row without a finite position, stamp
+    or margin is left out; a row whose velocity or intent is not finite stays, as a peer that
+    shares no velocity. Both are reported as localization faults of that peer. Vectorized; when
+    every row is finite ``shared`` itself is returned.
+    """
+    m = shared.n
+    pos_ok = np.isfinite(shared.positions_m).all(axis=1) & np.isfinite(shared.stamps_s)
+    if shared.margin_m is not None:
+        pos_ok &= np.isfinite(shared.margin_m)
+    vel_ok = np.ones(m, dtype=bool)
+    if shared.velocities_mps is not None:
+        vel_ok &= np.isfinite(shared.velocities_mps).all(axis=1)
+    if shared.intents_mps is not None:
+        vel_ok &= np.isfinite(shared.intents_mps).all(axis=1)
+    bad = ~(pos_ok & vel_ok)
+    if not bad.any():
+        return shared, PeerFaults(np.zeros(0, np.int64), (), np.zeros(0, bool))
+    idx = np.flatnonzero(bad)
+    reasons = []
+    for k in idx:
+        what = [name for name, arr in (("position", shared.positions_m), ("stamp", shared.stamps_s),
+                                       ("margin", shared.margin_m), ("velocity", shared.velocities_mps),
+                                       ("intent", shared.intents_mps))
+                if arr is not None and not np.isfinite(arr[k]).all()]
+        tail = "left out of every LP" if not pos_ok[k] else "treated as sharing no velocity"
+        reasons.append(f"peer {int(shared.ids[k])}: shared {', '.join(what)} not finite (localization fault); {tail}")
+    faults = PeerFaults(shared.ids[idx].copy(), tuple(reasons), ~pos_ok[idx])
+    if pos_ok.all():
+        return shared, faults
+    keep = np.flatnonzero(pos_ok)
+
+    def take(x):
+        return None if x is None else x[keep]
+
+    return SharedStates(shared.ids[keep], shared.positions_m[keep], shared.stamps_s[keep], take(shared.velocities_mps),
+                        take(shared.margin_m), take(shared.intents_mps)), faults
