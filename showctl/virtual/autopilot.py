@@ -17,8 +17,8 @@ ArduCopter's source (``../shared/sitl/README.md``):
 - DO_SET_MODE (param1 with the custom-mode flag, param2 the mode) and ARM_DISARM are answered as
   ArduCopter does; home is set where the vehicle arms;
 - armed on the ground with no take-off for DISARM_DELAY s → it disarms itself;
-- GUIDED: MAV_CMD_NAV_TAKEOFF climbs to param7 m above home after a 2 s spool-up (landed state
-  TAKEOFF, then IN_AIR); in GUIDED_NOGPS it is ACCEPTED and does nothing;
+- GUIDED: MAV_CMD_NAV_TAKEOFF climbs to param7 m above home after a 3 s spool-up (landed state
+  ON_GROUND, TAKEOFF, then IN_AIR); in GUIDED_NOGPS it is ACCEPTED and does nothing;
   velocity setpoints are not acted on while landed; after GUID_TIMEOUT s without one the vehicle
   stops (zero velocity);
 - GUIDED / GUIDED_NOGPS: SET_ATTITUDE_TARGET with all body rates or none (type_mask 7: the yaw
@@ -96,8 +96,9 @@ class VirtualAutopilot:
         velocity_lag_s: time constant of a velocity airframe, used to fly attitude targets on it.
         velocity_gain_rad_per_mps: tilt per m/s of velocity error, when an attitude airframe flies
             a velocity or position target.
-        takeoff_spool_s: NAV_TAKEOFF spools the motors up this long before climbing
-            (TKOFF_SLEW_TIME, 2 s).
+        takeoff_spool_s: NAV_TAKEOFF spools the motors up this long before climbing; the landed
+            state stays ON_GROUND meanwhile (measured on SITL: TAKEOFF 3.1 s after the command,
+            IN_AIR at 3 m 3.6 s later).
     """
 
     command_mode: Literal["attitude", "velocity"]
@@ -111,7 +112,7 @@ class VirtualAutopilot:
     land_pause_s: float = 4.0
     velocity_lag_s: float = 0.3
     velocity_gain_rad_per_mps: float = 0.2
-    takeoff_spool_s: float = 2.0
+    takeoff_spool_s: float = 3.0
     # --- state (read by the server and by tests) ---------------------------------------------
     custom_mode: int = ap.STABILIZE
     armed: bool = False
@@ -138,6 +139,7 @@ class VirtualAutopilot:
     statustexts: list[tuple[int, str]] = field(default_factory=list)
     """STATUSTEXT (severity, text) waiting to be sent; the server empties it."""
     _yaw_now: float = 0.0
+    _on_ground: bool = True
     _t_last_s: float = -math.inf
     _dt_s: float = 0.0
     _vel_integral: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -318,7 +320,7 @@ class VirtualAutopilot:
             self._refuse(t_s, what, Refusal.NOT_FINITE)
             self._stop(t_s)
             return False
-        if self.land_complete or (self.flight == "takeoff" and self._on_ground):
+        if self.land_complete or (self.flight == "takeoff" and (self._on_ground or self._spooling())):
             self._refuse(t_s, what, Refusal.LANDED)
             return False
         v_enu = frames.ned_to_enu(v_ned)
@@ -463,8 +465,6 @@ class VirtualAutopilot:
         return ap.MAV_RESULT_ACCEPTED
 
     # --- time passes --------------------------------------------------------------------------
-    _on_ground: bool = True
-
     def sim_command(self, t_s: float, height_m: float, velocity_enu_mps: np.ndarray,
                     yaw_enu_rad: float, on_ground: bool,
                     position_enu_m: np.ndarray | None = None) -> np.ndarray:
@@ -572,6 +572,9 @@ class VirtualAutopilot:
             self.land_pause_until_s = t_s + self.land_pause_s
         self._event(t_s, f"{why}: LAND")
 
+    def _spooling(self) -> bool:
+        return self.flight == "takeoff" and self._t_last_s - self.takeoff_start_s < self.takeoff_spool_s
+
     def _is_landing(self) -> bool:
         return (self.custom_mode == ap.LAND
                 or (self.custom_mode in (ap.RTL, ap.SMART_RTL) and self.rtl_stage == "descend"))
@@ -579,7 +582,7 @@ class VirtualAutopilot:
     def landed_state(self, on_ground: bool | None = None) -> int:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE (``Copter::update_landed_state``… order:
         landed, landing, taking off, in the air)."""
-        if self.land_complete:
+        if self.land_complete or self._spooling():
             return ap.LANDED_ON_GROUND
         if self._is_landing():
             return ap.LANDED_LANDING

@@ -355,10 +355,11 @@ def test_nav_takeoff_in_guided_climbs_reporting_takeoff_then_in_air() -> None:
     r.mode(ap.GUIDED)
     r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM)
     assert r.cmd(ap.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0) == ap.MAV_RESULT_ACCEPTED
-    r.step()
-    assert r.ap.landed_state() == ap.LANDED_TAKEOFF
+    spool = r.until(lambda rr: rr.ap.landed_state() == ap.LANDED_TAKEOFF, 5.0)
+    assert spool == pytest.approx(3.0, abs=DT_S + 1e-6)  # SITL: ON_GROUND for 3.1 s, spooling up
+    assert r.z < 0.01
     took = r.until(lambda rr: rr.ap.landed_state() == ap.LANDED_IN_AIR, 10.0)
-    assert 2.5 < took < 8.0  # the motors spool up for 2 s (TKOFF_SLEW_TIME) first
+    assert 1.0 < took < 5.0  # SITL: 3.6 s to 3 m
     assert r.z == pytest.approx(2.0, abs=0.15)
     states = [h[3] for h in r.history]
     assert states.index(ap.LANDED_TAKEOFF) < states.index(ap.LANDED_IN_AIR)
