@@ -19,8 +19,9 @@ DENSE_PAIR_LIMIT = 40_000
 """Up to this many (drone, peer) pairs, candidates are found densely; above it with a k-d tree."""
 
 
-def _hard_box(inputs: ControlInputs, config: ControllerConfig, pose, vel):
-    """Hard bounds (N, 4) in box coordinates, the box rotations (N, 3, 3) and kinds (N, 4)."""
+def _hard_box(inputs: ControlInputs, config: ControllerConfig, pose, vel, v_pid):
+    """Hard bounds (N, 4) in box coordinates, the box rotations (N, 3, 3) and kinds (N, 4);
+    ``v_pid`` (N, 4) orients a velocity platform's box (rows.velocity_command_box)."""
     p = config.profile
     n = inputs.n
     box_rot = np.zeros((n, 3, 3))
@@ -42,15 +43,10 @@ def _hard_box(inputs: ControlInputs, config: ControllerConfig, pose, vel):
         lo[:, 3], hi[:, 3] = -p.max_yaw_rate_radps, p.max_yaw_rate_radps
         kind[:] = (int(Active.TILT), int(Active.TILT), int(Active.LIMIT), int(Active.LIMIT))
     else:
-        box_rot[:, 0, 0] = box_rot[:, 1, 1] = 1.0
-        vmax = np.array([p.max_horizontal_speed_mps, p.max_horizontal_speed_mps,
-                         p.max_climb_speed_mps, p.max_yaw_rate_radps])
-        vmin = np.array([-p.max_horizontal_speed_mps, -p.max_horizontal_speed_mps,
-                         -p.max_descent_speed_mps, -p.max_yaw_rate_radps])
-        blo, bhi = rows.velocity_command_box(vel, vmax, vmin, p.velocity_mode_max_accel_mps2, config.dt_s)
-        lo[:], hi[:] = blo, bhi
-        accel_bound = (blo > vmin) | (bhi < vmax)
-        kind[:] = np.where(accel_bound, int(Active.TILT), int(Active.LIMIT))
+        box_rot, lo, hi, accel = rows.velocity_command_box(
+            vel, v_pid, p.max_horizontal_speed_mps, p.max_climb_speed_mps, p.max_descent_speed_mps,
+            p.max_yaw_rate_radps, p.velocity_mode_max_accel_mps2, config.dt_s)
+        kind[:] = np.where(accel, int(Active.TILT), int(Active.LIMIT))
     return box_rot, lo, hi, kind
 
 
@@ -539,7 +535,7 @@ def build_batch(
         v_pid = v_pid + acc * lead
     if config.cap_target_speed:
         v_pid = _cap_horizontal(v_pid, p.max_horizontal_speed_mps)
-    box_rot, lo, hi, kind = _hard_box(inputs, config, pose, vel)
+    box_rot, lo, hi, kind = _hard_box(inputs, config, pose, vel, v_pid)
 
     lo, hi = rows.localization_gate(fresh, np.asarray(p.gate_bound_M, dtype=float), lo, hi)
 
@@ -592,7 +588,7 @@ def build_batch(
             t_max = max(lag_h, lag_v)
             lag_own = t_max * own_speed
             lag_peer = t_max * peer_est_speed
-        return _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, p.command_mode == "attitude",
+        return _peer_prefilter(config, shared, own_pos, box_rot, lo, hi, a_max, True,
                                lag_own, lag_peer)
 
     i, j, n_candidates, geometry = _candidate_pairs(own_pos, inputs.ids, shared, radius, prefilter)

@@ -266,27 +266,76 @@ def tilt_from_velocity(
 
 def velocity_command_box(
     velocity_mps: np.ndarray,
-    max_velocity_mps: np.ndarray,
-    min_velocity_mps: np.ndarray,
+    target_mps: np.ndarray,
+    max_horizontal_mps: float,
+    max_climb_mps: float,
+    max_descent_mps: float,
+    max_yaw_rate_radps: float,
     max_accel_mps2: float,
     dt_s: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds for platforms that take velocity setpoints (lp-controller.md Decision).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Hard box for platforms that take velocity setpoints (lp-controller.md Decision), with the
+    limits on the norm, as the profile states them: ‖v_h‖ ≤ V (its max horizontal *speed*) and
+    ‖v_h − c_h‖ ≤ aΔt (the horizontal acceleration; the vertical speed and its change are bounded
+    apart, as autopilots do: PX4 MPC_ACC_HOR / MPC_ACC_UP_MAX, ArduPilot WPNAV_ACCEL / _ACCEL_Z).
+    The yaw rate has its own limit only (an acceleration in m/s² does not bound a rate in rad/s).
 
-    The platform's velocity bounds and |v − v_e| ≤ a·Δt per axis. The acceleration box is centred
-    on v_e clipped into the velocity bounds, so the two always intersect (a drone pushed beyond its
-    limits by wind is brought back at the acceleration limit).
+    Two discs are not a box, so the box is one inscribed in both, in a frame turned about z so
+    that its diagonal points along the change the target asks for, d̂ = (v_pid,h − c_h)/‖·‖ (else
+    along c_h, else x): the acceleration disc gives the square of half-width aΔt/√2 round c_h, whose
+    corner c_h + aΔt d̂ is the full acceleration towards the target; the speed disc gives the
+    rectangle |u_k| ≤ A_k with A = |u_c| + μ(h, h) grown from c_h's own coordinates u_c until ‖A‖ = V
+    (μ ≤ 1), so the box's corners lie within both discs and c_h lies in it. A drone at full speed
+    can hold it along its path (c_h is a corner), and can turn by slowing — what the disc allows.
+
+    c = v_e brought into the limits (horizontal part scaled to ‖·‖ ≤ V, vertical clipped): a
+    drone pushed beyond them is brought back at the acceleration limit, and the box never empties.
 
     Args:
-        velocity_mps: (4,) v_e; max_velocity_mps, min_velocity_mps: (4,) with min < 0 < max.
+        velocity_mps: (N, 4) v_e (finite); target_mps: (N, 4) v_pid (only its direction is used).
     Returns:
-        lo (4,), hi (4,).
+        rot (N, 3, 3) the frame (yaw-only rotation, world → box), lo (N, 4), hi (N, 4) in box
+        coordinates, and accel (N, 4) bool: the acceleration bound is a face of that axis.
     """
-    centre = np.clip(velocity_mps, min_velocity_mps, max_velocity_mps)
-    step = max_accel_mps2 * dt_s
-    lo = np.maximum(min_velocity_mps, centre - step)
-    hi = np.minimum(max_velocity_mps, centre + step)
-    return lo, hi
+    v = np.asarray(velocity_mps, float)
+    n = v.shape[0]
+    vmax = float(max_horizontal_mps)
+    r = float(max_accel_mps2) * float(dt_s)
+    h = r / np.sqrt(2.0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        sp = np.hypot(v[:, 0], v[:, 1])
+        ch = v[:, :2] * np.minimum(1.0, vmax / np.where(sp > 0, sp, 1.0))[:, None]
+        d = np.asarray(target_mps, float)[:, :2] - ch
+        dn = np.hypot(d[:, 0], d[:, 1])
+    cn = np.hypot(ch[:, 0], ch[:, 1])
+    use_d = np.isfinite(dn) & (dn > 1e-9)
+    use_c = ~use_d & (cn > 1e-9)
+    ang = np.where(use_d, np.arctan2(d[:, 1], d[:, 0]), np.where(use_c, np.arctan2(ch[:, 1], ch[:, 0]), 0.0))
+    th = np.where(use_d, ang, np.where(use_c, ang, np.pi / 4)) - np.pi / 4  # diagonal along d̂
+    c, s = np.cos(th), np.sin(th)
+    rot = np.zeros((n, 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1] = c, s
+    rot[:, 1, 0], rot[:, 1, 1] = -s, c
+    rot[:, 2, 2] = 1.0
+    u = np.stack([c * ch[:, 0] + s * ch[:, 1], -s * ch[:, 0] + c * ch[:, 1]], axis=1)
+    au = np.abs(u)
+    # largest μ ∈ [0, 1] with ‖|u| + μ h (1, 1)‖ ≤ V (the discriminant 2V² − (a1 − a2)² ≥ 0 as ‖u‖ ≤ V)
+    ssum = au.sum(axis=1)
+    disc = np.maximum(2 * vmax**2 - (au[:, 0] - au[:, 1]) ** 2, 0.0)
+    mu = np.clip((np.sqrt(disc) - ssum) / (2 * h), 0.0, 1.0) if h > 0 else np.zeros(n)
+    big = np.minimum(au + (mu * h)[:, None], vmax)  # the speed rectangle's half widths
+    lo = np.empty((n, 4))
+    hi = np.empty((n, 4))
+    lo[:, :2] = np.maximum(-big, u - h)
+    hi[:, :2] = np.minimum(big, u + h)
+    cz = np.clip(v[:, 2], -max_descent_mps, max_climb_mps)
+    lo[:, 2] = np.maximum(-max_descent_mps, cz - r)
+    hi[:, 2] = np.minimum(max_climb_mps, cz + r)
+    lo[:, 3], hi[:, 3] = -max_yaw_rate_radps, max_yaw_rate_radps
+    accel = np.zeros((n, 4), dtype=bool)
+    accel[:, :2] = (u - h > -big) | (u + h < big)
+    accel[:, 2] = (cz - r > -max_descent_mps) | (cz + r < max_climb_mps)
+    return rot, lo, hi, accel
 
 
 def localization_gate(

@@ -129,6 +129,42 @@ def test_non_finite_peer_is_left_out_and_reported(config, prune, bad):
     assert np.isfinite(r.command).all()
 
 
+def _velocity_cfg(**over):
+    return ControllerConfig(profile=load_profile("generic_velocity"), d_safe_m=2.0, avoidance="none", **over)
+
+
+@pytest.mark.parametrize("backend", ["highs", "vertex"])
+@pytest.mark.parametrize("heading", [0.0, math.pi / 4, 2.0])
+def test_velocity_platform_limits_are_on_the_norm(backend, heading):
+    # defect 7: per axis, a 3.0 m/s profile flew at 4.24 m/s diagonally, and the acceleration
+    # limit also capped the yaw-rate change
+    cfg = _velocity_cfg()
+    prof = cfg.profile
+    d = np.array([math.cos(heading), math.sin(heading)])
+    ctl = LPController(cfg, backend)
+    for speed in (0.0, 1.0, prof.max_horizontal_speed_mps):
+        v_e = np.array([*(speed * d), 0.0, 0.0])
+        r = ctl.step(single([0, 0, 5, 0], v_e, [30 * d[0] + 30, 30 * d[1] - 30, 5, 1.5], [5, 5, 0, 0]))
+        assert r.status[0] == LPStatus.OPTIMAL
+        u = r.command[0]
+        assert np.hypot(u[0], u[1]) <= prof.max_horizontal_speed_mps + 1e-9
+        step = prof.velocity_mode_max_accel_mps2 * cfg.dt_s
+        assert np.linalg.norm(u[:3] - v_e[:3]) <= step + 1e-9
+        # the yaw rate is limited by the yaw-rate limit alone (1.5 rad × K_P = 2.25 rad/s asked)
+        assert u[3] == pytest.approx(prof.max_yaw_rate_radps)
+
+
+def test_velocity_platform_reaches_full_speed_along_its_path():
+    # the norm limit is not a box inscribed in the disk: along its own direction a drone still
+    # reaches the profile's full speed
+    cfg = _velocity_cfg()
+    prof = cfg.profile
+    d = np.array([math.cos(0.7), math.sin(0.7)])
+    v_e = np.array([*(2.99 * d), 0, 0])
+    r = LPController(cfg).step(single([0, 0, 5, 0], v_e, [*(40 * d), 5, 0], [*(3.0 * d), 0, 0]))
+    assert np.hypot(*r.command[0, :2]) == pytest.approx(prof.max_horizontal_speed_mps, abs=1e-9)
+
+
 def _dense_inputs(seed: int, n: int = 40):
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-3, 3, (n, 3)) + [0, 0, 15]
