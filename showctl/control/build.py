@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 
 from showctl.control import rows
 from showctl.control.config import ControllerConfig
-from showctl.control.inputs import ControlInputs
+from showctl.control.inputs import ControlInputs, own_rows
 from showctl.control.problem import LPBatch
 from showctl.records import Active
 
@@ -207,10 +207,9 @@ def _own_shared_velocity(inputs: ControlInputs, config: ControllerConfig, vel: n
     own_v = vel[:, :3].copy()
     if not shared.n or shared.intents_mps is None:
         return own_v
-    order = np.argsort(shared.ids, kind="stable")
-    k = np.clip(np.searchsorted(shared.ids[order], inputs.ids), 0, shared.n - 1)
-    row = order[k]
-    mine = (shared.ids[row] == inputs.ids) & fresh[row]
+    row = own_rows(shared, inputs.ids)
+    mine = row >= 0
+    mine[mine] = fresh[row[mine]]
     own_v[mine] = v_peer[row[mine]]
     return own_v
 

@@ -201,3 +201,39 @@ def finite_peers(shared: SharedStates) -> tuple[SharedStates, PeerFaults]:
 
     return SharedStates(shared.ids[keep], shared.positions_m[keep], shared.stamps_s[keep], take(shared.velocities_mps),
                         take(shared.margin_m), take(shared.intents_mps)), faults
+
+
+def own_rows(shared: SharedStates, ids: np.ndarray) -> np.ndarray:
+    """(N,) the row of ``shared`` that is each drone's own (same id), −1 where it shares none.
+
+    The one rule that splits a drone's shared set into itself and its peers, wherever the set
+    comes from (the simulator's bus, an agent's :func:`with_own_row`): every row whose id is not
+    the drone's own is a peer; its own row, when there, says how the peers see it (its shared
+    intent, build._own_shared_velocity)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    if shared.n == 0:
+        return np.full(ids.size, -1, dtype=np.int64)
+    order = np.argsort(shared.ids, kind="stable")
+    k = np.clip(np.searchsorted(shared.ids[order], ids), 0, shared.n - 1)
+    row = order[k]
+    return np.where(shared.ids[row] == ids, row, -1)
+
+
+def with_own_row(own: SharedStates, peers: SharedStates) -> SharedStates:
+    """One shared set from a drone's own last shared state and its peers' (rows concatenated, own
+    first): what a ``showctl agent``, which hears only the others over Zenoh, hands its controller so
+    that it sees the set the simulator's bus gives every drone. Absent velocities, intents or
+    margins are taken as the buses take them (velocity 0, intent = velocity, margin 0)."""
+    parts = (own, peers)
+
+    def cat(name, width, default):
+        arrs = [getattr(p, name) for p in parts]
+        if all(a is None for a in arrs):
+            return None
+        return np.concatenate([default(p) if a is None else a for p, a in zip(parts, arrs)]).reshape(-1, *width)
+
+    vel = cat("velocities_mps", (3,), lambda p: np.zeros((p.n, 3)))
+    intents = cat("intents_mps", (3,), lambda p: p.velocities_mps if p.velocities_mps is not None else np.zeros((p.n, 3)))
+    margin = cat("margin_m", (), lambda p: np.zeros(p.n))
+    return SharedStates(np.concatenate([own.ids, peers.ids]), np.concatenate([own.positions_m, peers.positions_m]),
+                        np.concatenate([own.stamps_s, peers.stamps_s]), vel, margin, intents)

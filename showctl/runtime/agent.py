@@ -33,6 +33,44 @@ from showctl.runtime.fly import FlyOptions, FlySession, OperatorAction, show_clo
 from showctl.runtime.zenoh_bus import (SYNC_KEY, ZenohBus, control_key, open_session, show_prefix, telemetry_key)
 
 
+class _AgentBus:
+    """The runner's bus for one agent: the :class:`ZenohBus` (the peers' states, and this drone's
+    out) plus this drone's own last shared state, kept as the simulator's bus keeps every drone's.
+
+    ``snapshot`` hands the controller the same shared set a drone sees in the simulator — its own
+    row included (id 0, the agent's one-drone show; the peers are show index + 1) — so that the LP
+    splits it into the drone and its peers by the one rule (``control.inputs.own_rows``) and takes
+    the velocity the peers see from the drone's own shared intent, as in simulation. (The bare
+    ZenohBus left the own row out: the agent's avoidance and reciprocal rows used v_e instead.)
+    Everything else is the ZenohBus's."""
+
+    def __init__(self, bus: ZenohBus, peer_max_speed_mps: float, silent_after_s: float) -> None:
+        from showctl.runtime.bus import InProcessBus
+
+        self.bus = bus
+        self._own = InProcessBus(1, peer_max_speed_mps=peer_max_speed_mps, silent_after_s=silent_after_s)
+
+    def publish(self, mask, positions_m, velocities_mps, stamps_s, intents_mps=None) -> None:
+        self._own.publish(np.asarray(mask, bool)[:1], positions_m[:1], velocities_mps[:1], stamps_s[:1],
+                          None if intents_mps is None else intents_mps[:1])
+        self.bus.publish(mask, positions_m, velocities_mps, stamps_s, intents_mps)
+
+    def snapshot(self, t_s: float):
+        from showctl.control.inputs import with_own_row
+
+        return with_own_row(self._own.snapshot(t_s), self.bus.snapshot(t_s))
+
+    def __getattr__(self, name):
+        return getattr(self.bus, name)
+
+
+def agent_bus(session, prefix: str, drone_names, own: int, **options) -> _AgentBus:
+    """The bus an agent's runner uses (:class:`_AgentBus` round a :class:`ZenohBus`); ``options``
+    are the ZenohBus's (peer_max_speed_mps, silent_after_s, margin_cap_m, status)."""
+    bus = ZenohBus(session, prefix, drone_names, own, **options)
+    return _AgentBus(bus, bus.peer_max_speed_mps, bus.silent_after_s)
+
+
 class AgentRefused(ShowctlError):
     """The agent will not fly: wrong show, clock too far off, or no conductor."""
 
@@ -167,9 +205,9 @@ def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, 
     ccfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / cfg.rate_hz)
     fleet = virtual_fleet(mine, cfg.faults, cfg.seed + me)
     holder: dict = {}
-    bus = ZenohBus(session, prefix, show.drone_names, me, peer_max_speed_mps=show.profile.max_horizontal_speed_mps,
-                   silent_after_s=cfg.silent_after_s,
-                   status=lambda: DroneMode(int(holder["s"].runner.mode[0])).name if "s" in holder else "READY")
+    bus = agent_bus(session, prefix, show.drone_names, me, peer_max_speed_mps=show.profile.max_horizontal_speed_mps,
+                    silent_after_s=cfg.silent_after_s,
+                    status=lambda: DroneMode(int(holder["s"].runner.mode[0])).name if "s" in holder else "READY")
     tel_pub = session.declare_publisher(telemetry_key(prefix, name))
 
     # READY: share the pose at home until the start
