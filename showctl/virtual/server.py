@@ -33,7 +33,7 @@ LOCAL_POSITION_NED) is the show origin, as for vehicles given one SET_GPS_GLOBAL
 ``ekf_origin="per_vehicle"``: each vehicle's origin is its own home, as GPS vehicles (and SITL
 instances booted at their homes) have, so LOCAL_POSITION_NED starts at 0 for every vehicle.
 
-Received: HEARTBEAT (the GCS failsafe watches MAV_GCS_SYSID's), SET_ATTITUDE_TARGET,
+Received: HEARTBEAT (the GCS failsafe watches those of system MAV_GCS_SYSID, any type), SET_ATTITUDE_TARGET,
 SET_POSITION_TARGET_LOCAL_NED, COMMAND_LONG (arm, disarm, force disarm, take-off, land, set mode,
 message interval, request message) answered with COMMAND_ACK, PARAM_REQUEST_READ /
 PARAM_REQUEST_LIST / PARAM_SET answered with PARAM_VALUE (unknown names get nothing),
@@ -388,9 +388,8 @@ class VirtualDrones:
     def _handle(self, v: _Vehicle, msg: Any, kind: str, t: float, yaw_now: float,
                 on_ground: bool) -> None:
         pilot, mav = v.autopilot, v.conn.mav
-        if kind == "HEARTBEAT":
-            if msg.type == ap.MAV_TYPE_GCS:
-                pilot.gcs_heartbeat(t, msg.get_srcSystem())
+        if kind == "HEARTBEAT":  # any type: ArduPilot watches the system id (MAV_GCS_SYSID)
+            pilot.gcs_heartbeat(t, msg.get_srcSystem())
         elif kind == "SET_ATTITUDE_TARGET" and self._for_me(v, msg):
             pilot.attitude_target(t, np.array(msg.q, dtype=float), msg.body_yaw_rate, msg.thrust,
                                   int(msg.type_mask), yaw_now,
