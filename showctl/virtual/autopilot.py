@@ -27,7 +27,8 @@ ArduCopter's source (``../shared/sitl/README.md``):
   (level, zero climb). Landed and armed, a climb rate > 0 takes off. After GUID_TIMEOUT s without
   a target it levels with zero climb and keeps its yaw (``ModeGuided::angle_control_run``);
 - LAND: descends in place (WPNAV_SPEED_DN above LAND_ALT_LOW, then LAND_SPEED), touches down,
-  detects the landing after ``land_detect_s`` (1.5 s) and disarms ``land_disarm_s`` (0.5 s) later; LOITER and BRAKE hold the position;
+  detects the landing after ``land_detect_s`` (1.5 s) and disarms ``land_disarm_s`` (0.5 s)
+  later; LOITER and BRAKE hold the position;
 - RTL / SMART_RTL: climb to RTL_ALT, fly home, descend and land (SMART_RTL is flown as a straight
   return here, but the heartbeat says SMART_RTL);
 - GCS failsafe (``Copter::failsafe_gcs_check``): FS_GCS_ENABLE ≠ 0, a heartbeat seen once from

@@ -33,8 +33,8 @@ LOCAL_POSITION_NED) is the show origin, as for vehicles given one SET_GPS_GLOBAL
 ``ekf_origin="per_vehicle"``: each vehicle's origin is its own home, as GPS vehicles (and SITL
 instances booted at their homes) have, so LOCAL_POSITION_NED starts at 0 for every vehicle.
 
-Received: HEARTBEAT (the GCS failsafe watches those of system MAV_GCS_SYSID, any type), SET_ATTITUDE_TARGET,
-SET_POSITION_TARGET_LOCAL_NED, COMMAND_LONG (arm, disarm, force disarm, take-off, land, set mode,
+Received: HEARTBEAT (the GCS failsafe watches those of system MAV_GCS_SYSID, any type),
+SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED, COMMAND_LONG (arm, disarm, force disarm, take-off, land, set mode,
 message interval, request message) answered with COMMAND_ACK, PARAM_REQUEST_READ /
 PARAM_REQUEST_LIST / PARAM_SET answered with PARAM_VALUE (unknown names get nothing),
 VISION_POSITION_ESTIMATE (recorded, not fused). Refusals are the autopilot's
