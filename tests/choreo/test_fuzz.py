@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 import yaml
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -131,9 +132,16 @@ def test_base_document_compiles() -> None:
     assert isinstance(compile_show(yaml.safe_dump(BASE, sort_keys=False)), CompiledShow)
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated_docs())
 def test_mutated_documents(doc: Any) -> None:
+    _check(yaml.safe_dump(doc, sort_keys=False))
+
+
+@pytest.mark.slow
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mutated_docs())
+def test_many_mutated_documents(doc: Any) -> None:
     _check(yaml.safe_dump(doc, sort_keys=False))
 
 
@@ -150,15 +158,26 @@ def test_mutated_bytes(pos: int, cut: int, junk: bytes) -> None:
     _check(TEXT[:pos] + junk + TEXT[pos + cut :])
 
 
-@settings(max_examples=20, deadline=None)
-@given(st.integers(2, 60), st.integers(2, 12))
-def test_bombs_and_nesting(depth: int, fan: int) -> None:
+def _bombs_and_nesting(depth: int, fan: int) -> None:
     lines = ["a0: &a0 [" + ", ".join(["x"] * fan) + "]"]
     for i in range(1, depth // 4 + 2):
         lines.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * fan) + "]")
     _check("\n".join(lines) + "\n" + TEXT.decode())
     _check("show: " + "[" * depth * 20 + "]" * depth * 20 + "\n")
     _check(b"\xff\xfe" + TEXT)
+
+
+@settings(max_examples=5, deadline=None)
+@given(st.integers(2, 60), st.integers(2, 12))
+def test_bombs_and_nesting(depth: int, fan: int) -> None:
+    _bombs_and_nesting(depth, fan)
+
+
+@pytest.mark.slow
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 60), st.integers(2, 12))
+def test_many_bombs_and_nesting(depth: int, fan: int) -> None:
+    _bombs_and_nesting(depth, fan)
 
 
 @settings(max_examples=30, deadline=None)

@@ -1,4 +1,7 @@
-"""Closed-loop safety scenarios held as regression tests (issue 9): bounds, no timings."""
+"""Closed-loop safety scenarios held as regression tests (issue 9): bounds, no timings.
+
+Each scenario flies whole seconds of closed loop in the simulator (swap100: 100 drones for tens of
+seconds of show); all but swap8 are marked slow and run in the full test command only."""
 
 import numpy as np
 import pytest
@@ -22,6 +25,7 @@ def _paper(sc, **upd):
     return controllers(_cfg(sc))["paper"].model_copy(update=upd)
 
 
+@pytest.mark.slow
 def test_paper_controller_freezes_in_the_swap(swap8):
     # the known limit of the paper's model at its a_max 0.2: head-on drones stop (nothing pushes
     # sideways, and the rows' braking budget keeps them far apart)
@@ -34,6 +38,7 @@ def test_paper_controller_freezes_in_the_swap(swap8):
     assert lagged.hard_violations == 0 and lagged.min_separation_m >= 0.95
 
 
+@pytest.mark.slow
 def test_line_flies_along_itself_at_2mps():
     sc = line_flying_together()
     paper = run_lp(sc, _paper(sc, a_max_mps2=(0.2, 0.2, 0.2)), "paper")
@@ -46,7 +51,8 @@ def test_line_flies_along_itself_at_2mps():
     assert ours.peak_speed_mps < 3.0
 
 
-@pytest.mark.parametrize("n, radius_m, move_s", [(8, 6.0, 8.0), (24, 6.0, 8.0), (100, 20.0, 16.0)],
+@pytest.mark.parametrize("n, radius_m, move_s", [(8, 6.0, 8.0), pytest.param(24, 6.0, 8.0, marks=pytest.mark.slow),
+                                                 pytest.param(100, 20.0, 16.0, marks=pytest.mark.slow)],
                          ids=["swap8", "swap24", "swap100"])
 def test_default_controller_meets_the_swap_targets(n, radius_m, move_s):
     # The issue's targets: every drone arrives within 2× nominal and the closest pair keeps 0.95
@@ -61,6 +67,7 @@ def test_default_controller_meets_the_swap_targets(n, radius_m, move_s):
     assert r.hard_violations == 0
 
 
+@pytest.mark.slow
 def test_drones_go_round_a_failed_drone():
     # the failed drone is silent: its margin grows and no partner has to agree on the side, so each
     # drone passes it on the side its goal is (the right-hand rule alone kept one stuck behind it)
