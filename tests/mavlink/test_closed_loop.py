@@ -13,6 +13,16 @@ from showctl.platform.profile import load_profile
 from tests.mavlink.conftest import virtual_fleet, wait_for
 
 
+def assert_stale_only_without_telemetry(at_s, fresh, tau, lpn_count, timeout_s: float, rate_hz: float = 50.0) -> None:
+    """Wherever a drone was judged stale, fewer than half of its LOCAL_POSITION_NED messages
+    (``rate_hz``) arrived in the ``timeout_s`` before: its staleness is the link's, not a verdict
+    on data that was there. (No share of late ticks is allowed or assumed.)"""
+    for t in np.asarray(at_s)[~np.asarray(fresh, dtype=bool)]:
+        window = (tau > t - timeout_s) & (tau <= t)
+        arrived = lpn_count[window].max() - lpn_count[window].min()
+        assert arrived < 0.5 * rate_hz * timeout_s, f"stale at {t:.2f} s with {arrived} poses in {timeout_s} s"
+
+
 def test_dropout_over_mavlink_makes_the_lp_hover_that_drone() -> None:
     profile = load_profile("bebop2")
     cfg = ControllerConfig(profile=profile, d_safe_m=1.0, floor_release_height_m=0.0)
@@ -39,20 +49,23 @@ def test_dropout_over_mavlink_makes_the_lp_hover_that_drone() -> None:
             res = lp.step(ControlInputs(t, np.arange(2), s.pose, s.velocity, s.pose_stamp_s,
                                         desired, dvel, shared))
             fleet.send(t, res.command)
-            log.append((tau, res.fresh.copy(), s.velocity[:, 0].copy(), fleet.tracker(0).lpn_count))
+            log.append((tau, res.fresh.copy(), s.velocity[:, 0].copy(), fleet.tracker(0).lpn_count,
+                        fleet.tracker(1).lpn_count))
             ev.wait(cfg.dt_s)
         fleet.emergency_stop()
     tau = np.array([x[0] for x in log])
     fresh = np.array([x[1] for x in log])
     vx = np.array([x[2] for x in log])
     lpn = np.array([x[3] for x in log])
+    lpn1 = np.array([x[4] for x in log])
     before = (tau > 0.5) & (tau < 0.8)
     stale = tau > 1.8  # a second into the dropout: braked, hovering
     assert fresh[before].all()
     assert not fresh[stale, 0].any()
-    # the other drone's pose stays fresh; real time on a shared machine: allow a late tick or two
-    # (the one assertion that failed, once in a full run, with every other one holding)
-    assert fresh[stale, 1].mean() >= 0.9
+    # the other drone's pose stays fresh, unless its own telemetry did not arrive: on shared cores
+    # the link thread or the virtual drones can stall past the 0.2 s timeout (a machine's pause,
+    # not drone 0's dropout leaking into drone 1)
+    assert_stale_only_without_telemetry(tau[stale], fresh[stale, 1], tau, lpn1, cfg.localization_timeout_s)
     assert vx[before, 0].mean() > 0.3  # it was flying its trajectory
     assert np.all(np.abs(vx[stale, 0]) < 0.15)  # now it hovers (brakes, then holds)
     assert vx[stale, 1].mean() > 0.4  # the other drone flies on

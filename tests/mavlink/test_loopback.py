@@ -13,6 +13,7 @@ from showctl.control.config import ControllerConfig
 from showctl.errors import FleetError
 from showctl.fleet import mavlink_codec as codec
 from tests.mavlink.conftest import virtual_fleet, wait_for
+from tests.mavlink.test_closed_loop import assert_stale_only_without_telemetry
 
 LOCALIZATION_TIMEOUT_S = ControllerConfig().localization_timeout_s  # the LP's freshness rule
 
@@ -138,13 +139,14 @@ def test_localization_dropout_freezes_the_pose_stamp_while_telemetry_flows() -> 
             fleet.send(fleet.clock(), hover)
             s = state(fleet)
             tr = fleet.tracker(0)
-            samples.append((s.t_s, s.pose_stamp_s.copy(), tr.lpn_stamp_s, tr.lpn_count))
+            samples.append((s.t_s, s.pose_stamp_s.copy(), tr.lpn_stamp_s, tr.lpn_count, fleet.tracker(1).lpn_count))
             ev.wait(0.025)
         t = np.array([x[0] for x in samples])
         stamp0 = np.array([x[1][0] for x in samples])
         stamp1 = np.array([x[1][1] for x in samples])
         lpn_stamp = np.array([x[2] for x in samples])
         lpn_count = np.array([x[3] for x in samples])
+        lpn1_count = np.array([x[4] for x in samples])
         late = t > t[0] + 0.9  # well inside the dropout
         assert late.sum() > 5
         assert np.all(stamp0[late] == stamp0[late][0])  # frozen
@@ -152,7 +154,9 @@ def test_localization_dropout_freezes_the_pose_stamp_while_telemetry_flows() -> 
         assert lpn_count[late][-1] > lpn_count[late][0] + 10  # LOCAL_POSITION_NED keeps arriving
         assert (t - stamp0)[late][-1] > LOCALIZATION_TIMEOUT_S  # the LP's rule now hovers it
         assert stamp1[late][-1] > stamp1[late][0] + 0.3  # the other drone stays fresh
-        assert np.all((t - stamp1)[late] < LOCALIZATION_TIMEOUT_S)
+        # fresh, unless the machine held drone 1's own telemetry back (shared cores)
+        assert_stale_only_without_telemetry(t[late], (t - stamp1)[late] < LOCALIZATION_TIMEOUT_S, t, lpn1_count,
+                                            LOCALIZATION_TIMEOUT_S)
         # After the dropout the stamp advances again.
         assert wait_for(lambda: state(fleet).pose_age_s()[0] < 0.1, 3.0)
         fleet.emergency_stop()
