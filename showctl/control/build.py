@@ -141,9 +141,10 @@ def _nearest_pairs(own_pos, own_ids, shared, k: int):
 
 
 def _cap_horizontal(v: np.ndarray, vmax_mps: float) -> np.ndarray:
-    """v (N, 4) with its horizontal part scaled down to at most ``vmax_mps``."""
+    """v (N, 4) with its horizontal part scaled down to at most ``vmax_mps`` (idempotent: a part
+    already scaled, within rounding of the cap, is left alone)."""
     h = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
-    over = h > vmax_mps
+    over = h > vmax_mps * (1.0 + 1e-12)
     if not over.any():
         return v
     out = v.copy()

@@ -152,7 +152,14 @@ class LPController:
 
     def step(self, inputs: ControlInputs) -> StepResult:
         """One control step. Never raises on sensor data: non-finite inputs, solver errors and
-        non-optimal statuses give the braking fallback with the reason in ``reasons``."""
+        non-optimal statuses give the braking fallback with the reason in ``reasons``; every
+        command is finite and within the profile's limits, whatever the inputs (NaN, inf, 1e300:
+        ``tests/control/test_properties.py``). Floating-point warnings of absurd inputs are not
+        raised or printed (the results say what happened)."""
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            return self._step(inputs)
+
+    def _step(self, inputs: ControlInputs) -> StepResult:
         cfg = self.config
         prof = cfg.profile
         n = inputs.n
@@ -257,6 +264,13 @@ class LPController:
             command[:, 2:] = velocity[:, 2:]
         else:
             command[:] = velocity
+        # the last word: a command that is not finite (huge inputs overflow in (17)–(20)) is never sent
+        wild = opt & ~np.isfinite(command).all(axis=1)
+        for i in np.flatnonzero(wild):
+            status[i] = int(LPStatus.FALLBACK_NONFINITE_INPUT)
+            reasons[i] = "command not finite (inputs too large for the model)"
+        opt &= ~wild
+        objective[wild] = np.nan
         fb = ~opt
         if fb.any():
             command[fb] = braking_command(inputs.pose[fb], inputs.velocity[fb], prof)

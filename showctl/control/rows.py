@@ -299,8 +299,8 @@ def velocity_command_box(
     """
     v = np.asarray(velocity_mps, float)
     n = v.shape[0]
-    vmax = float(max_horizontal_mps)
-    r = float(max_accel_mps2) * float(dt_s)
+    vmax = np.float64(max_horizontal_mps)  # (numpy scalars: a 1e300 limit squared is inf, not OverflowError)
+    r = np.float64(max_accel_mps2) * dt_s
     h = r / np.sqrt(2.0)
     with np.errstate(over="ignore", invalid="ignore"):
         sp = np.hypot(v[:, 0], v[:, 1])
@@ -321,8 +321,10 @@ def velocity_command_box(
     au = np.abs(u)
     # largest μ ∈ [0, 1] with ‖|u| + μ h (1, 1)‖ ≤ V (the discriminant 2V² − (a1 − a2)² ≥ 0 as ‖u‖ ≤ V)
     ssum = au.sum(axis=1)
-    disc = np.maximum(2 * vmax**2 - (au[:, 0] - au[:, 1]) ** 2, 0.0)
-    mu = np.clip((np.sqrt(disc) - ssum) / (2 * h), 0.0, 1.0) if h > 0 else np.zeros(n)
+    with np.errstate(over="ignore", invalid="ignore"):
+        disc = np.maximum(2 * vmax**2 - (au[:, 0] - au[:, 1]) ** 2, 0.0)
+        mu = np.clip((np.sqrt(disc) - ssum) / (2 * h), 0.0, 1.0) if h > 0 else np.zeros(n)
+    mu = np.where(np.isnan(mu), 1.0, mu)
     big = np.minimum(au + (mu * h)[:, None], vmax)  # the speed rectangle's half widths
     lo = np.empty((n, 4))
     hi = np.empty((n, 4))

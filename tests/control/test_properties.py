@@ -119,3 +119,125 @@ def test_vertex_cutting_planes_match_highs_in_crowds(seed, n, spread, max_rows):
     np.testing.assert_allclose(vert.objective, ref.objective, atol=OBJ_TOL, rtol=1e-7)
     for i in range(n):
         assert vert.batch.problem(i).hard_violation(vert.velocity[i]) <= FEAS_TOL
+
+
+# --- any input: commands finite and within the hard limits; decentralized (issue 15) ----------
+
+from hypothesis import assume  # noqa: E402
+from pydantic import ValidationError  # noqa: E402
+
+from showctl.control import ControlInputs, SharedStates  # noqa: E402
+from showctl.platform import PlatformProfile  # noqa: E402
+
+WILD = st.one_of(
+    st.floats(-20, 20, allow_nan=False),
+    st.sampled_from([0.0, np.nan, np.inf, -np.inf, 1e300, -1e300, 1e308, -1e308, 1e-300, 14.0, -40.0]),
+)
+"""A coordinate: ordinary, or NaN, ±inf, ±1e300, denormal-ish."""
+LIMIT = st.one_of(st.floats(1e-3, 50.0), st.sampled_from([1e-9, 1e300, np.inf]))
+
+
+def _wild(draw, shape):
+    return np.array(draw(st.lists(WILD, min_size=int(np.prod(shape)), max_size=int(np.prod(shape))))).reshape(shape)
+
+
+@st.composite
+def _profile(draw):
+    mode = draw(st.sampled_from(["attitude", "velocity"]))
+    fields = dict(
+        command_mode=mode, max_tilt_rad=draw(st.floats(1e-3, 1.5)), max_horizontal_speed_mps=draw(LIMIT),
+        max_climb_speed_mps=draw(LIMIT), max_descent_speed_mps=draw(LIMIT), max_yaw_rate_radps=draw(LIMIT),
+        ka_accel_per_s=draw(st.floats(0.1, 20.0)), kp_position_per_s=draw(st.floats(0.1, 5.0)),
+        kd_velocity=draw(st.floats(0.0, 1.0)), velocity_mode_max_accel_mps2=draw(LIMIT),
+        drag_per_s=(draw(st.floats(0.01, 3.0)), draw(st.floats(0.01, 3.0))),
+        gate_bound_M=tuple(draw(st.sampled_from([10.0, 1.0, 1e300])) for _ in range(4)),
+    )
+    try:
+        return PlatformProfile(**fields)
+    except ValidationError:
+        assume(False)
+
+
+@st.composite
+def _wild_step(draw):
+    """Inputs for n drones and m shared rows, any values (the drones share too, ids 0..n-1)."""
+    n = draw(st.integers(1, 4))
+    extra = draw(st.integers(0, 3))
+    m = n + extra
+    t = 10.0
+    pose = _wild(draw, (n, 4))
+    vel = _wild(draw, (n, 4))
+    dpose = _wild(draw, (n, 4))
+    dvel = _wild(draw, (n, 4))
+    stamps = t - np.abs(_wild(draw, (n,))) * draw(st.sampled_from([0.0, 0.01, 1.0]))
+    pos = np.vstack([pose[:, :3], _wild(draw, (extra, 3))])
+    sv = _wild(draw, (m, 3))
+    intents = _wild(draw, (m, 3)) if draw(st.booleans()) else None
+    margin = np.abs(_wild(draw, (m,))) * 0.1 if draw(st.booleans()) else None
+    sstamps = np.full(m, t) - np.abs(_wild(draw, (m,))) * 0.01
+    shared = SharedStates(np.arange(m), pos, sstamps, sv if draw(st.booleans()) else None, margin, intents)
+    acc = _wild(draw, (n, 4)) if draw(st.booleans()) else None
+    return ControlInputs(t, np.arange(n), pose, vel, stamps, dpose, dvel, shared, acc)
+
+
+def _assert_within_limits(command: np.ndarray, prof: PlatformProfile) -> None:
+    assert np.isfinite(command).all()
+    if prof.command_mode == "attitude":
+        assert np.all(np.abs(command[:, :2]) <= prof.max_tilt_rad * (1 + 1e-12))
+    else:
+        assert np.all(np.hypot(command[:, 0], command[:, 1]) <= prof.max_horizontal_speed_mps * (1 + 1e-9) + 1e-9)
+    assert np.all(command[:, 2] <= prof.max_climb_speed_mps * (1 + 1e-12) + 1e-12)
+    assert np.all(command[:, 2] >= -prof.max_descent_speed_mps * (1 + 1e-12) - 1e-12)
+    assert np.all(np.abs(command[:, 3]) <= prof.max_yaw_rate_radps * (1 + 1e-12) + 1e-12)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(inp=_wild_step(), prof=_profile(), backend=st.sampled_from(["highs", "vertex"]),
+       model=st.sampled_from(["velocity", "position"]), peer_model=st.sampled_from(["static", "relative", "reciprocal"]),
+       avoidance=st.sampled_from(["none", "orca"]), prune=st.booleans(), fence=st.booleans())
+def test_any_input_gives_finite_commands_within_the_hard_limits(inp, prof, backend, model, peer_model, avoidance,
+                                                                prune, fence):
+    # NaN, inf and 1e300 in states, setpoints, peers and limits: never a non-finite command, never
+    # one outside the profile's limits, never an exception (issue 15, defect 4)
+    cfg = ControllerConfig(profile=prof, safety_model=model, peer_model=peer_model, avoidance=avoidance,
+                           prune_redundant=prune, d_safe_m=1.5,
+                           fence=Geofence(min_m=(-8, -8, 0.5), max_m=(8, 8, 9)) if fence else None)
+    r = LPController(cfg, backend).step(inp)
+    assert r.command.shape == (inp.n, 4)
+    _assert_within_limits(r.command, prof)
+    assert all(r.status[i] == LPStatus.OPTIMAL or r.reasons[i] for i in range(inp.n))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 7), spread=st.floats(0.5, 8.0),
+       model=st.sampled_from(["velocity", "position"]), peer_model=st.sampled_from(["static", "relative", "reciprocal"]),
+       avoidance=st.sampled_from(["none", "orca"]), backend=st.sampled_from(["highs", "vertex"]),
+       mode=st.sampled_from(["attitude", "velocity"]))
+def test_each_drone_is_decentralized(seed, n, spread, model, peer_model, avoidance, backend, mode):
+    # a drone's LP and result depend on its own inputs and what the others shared, not on which
+    # other drones are stepped with it (for any model, backend and platform)
+    from showctl.platform import load_profile
+
+    rng = np.random.default_rng(seed)
+    inp = batch_inputs(rng, n, spread_m=spread, stale_share=0.2)
+    v = inp.velocity[:, :3]
+    shared = SharedStates(inp.shared.ids, inp.shared.positions_m, inp.shared.stamps_s, v, None,
+                          v + rng.normal(0, 0.3, v.shape))
+    inp = ControlInputs(0.0, inp.ids, inp.pose, inp.velocity, inp.pose_stamp_s, inp.desired_pose,
+                        inp.desired_velocity, shared)
+    prof = load_profile("bebop2" if mode == "attitude" else "generic_velocity")
+    cfg = ControllerConfig(profile=prof, safety_model=model, peer_model=peer_model, avoidance=avoidance, d_safe_m=1.5,
+                           fence=Geofence(min_m=(-8, -8, 0.5), max_m=(8, 8, 9)))
+    full = LPController(cfg, backend, warm_start=False).step(inp)
+    _assert_within_limits(full.command, prof)
+    pick = rng.permutation(n)[: rng.integers(1, n)]
+    part = LPController(cfg, backend, warm_start=False).step(
+        ControlInputs(0.0, inp.ids[pick], inp.pose[pick], inp.velocity[pick], inp.pose_stamp_s[pick],
+                      inp.desired_pose[pick], inp.desired_velocity[pick], shared))
+    for k, i in enumerate(pick):
+        assert part.status[k] == full.status[i]
+        np.testing.assert_allclose(part.batch.v_pid[k], full.batch.v_pid[i], rtol=0, atol=1e-12)
+        assert part.objective[k] == pytest.approx(full.objective[i], rel=1e-9, abs=OBJ_TOL)
+        p_full, p_part = full.batch.problem(i), part.batch.problem(k)
+        assert p_full.objective(part.velocity[k]) == pytest.approx(full.objective[i], rel=1e-9, abs=OBJ_TOL)
+        np.testing.assert_array_equal(p_part.lo, p_full.lo)

@@ -108,13 +108,45 @@ def test_body_rotation_rows():
     np.testing.assert_allclose(r @ np.array([-1, 0, 0, 0]), [0, 1], atol=1e-12)
 
 
-def test_velocity_command_box_always_intersects():
-    vmax = np.array([3, 3, 1, 1.0])
-    vmin = -np.array([3, 3, 0.8, 1.0])
-    lo, hi = rows.velocity_command_box(np.array([1.0, 5.0, 0, 0]), vmax, vmin, 2.0, 0.025)
-    np.testing.assert_allclose(lo, [0.95, 2.95, -0.05, -0.05])
-    np.testing.assert_allclose(hi, [1.05, 3.0, 0.05, 0.05])
+def _box_corners(rot, lo, hi):
+    """(N, 4, 2) the horizontal corners of velocity_command_box's boxes, world frame."""
+    corners = []
+    for cx, cy in ((lo[:, 0], lo[:, 1]), (lo[:, 0], hi[:, 1]), (hi[:, 0], lo[:, 1]), (hi[:, 0], hi[:, 1])):
+        u = np.stack([cx, cy, np.zeros_like(cx)], axis=1)
+        corners.append(np.einsum("nkj,nk->nj", rot, u)[:, :2])
+    return np.stack(corners, axis=1)
+
+
+def test_velocity_command_box_lies_in_both_discs_and_holds_the_present_velocity():
+    # ‖v_h‖ ≤ V and ‖v_h − c_h‖ ≤ aΔt at every corner; c (v_e brought into the limits) inside
+    rng = np.random.default_rng(3)
+    n = 400
+    v_e = np.column_stack([rng.normal(0, 3, (n, 3)), rng.normal(0, 1, n)])
+    v_e[:5, :2] = [[1.0, 5.0], [3.0, 0.0], [0.0, 0.0], [-2.1213, 2.1213], [40.0, -40.0]]
+    target = np.column_stack([rng.normal(0, 4, (n, 3)), rng.normal(0, 1, n)])
+    target[2] = 0.0
+    rot, lo, hi, accel = rows.velocity_command_box(v_e, target, 3.0, 1.5, 1.0, 1.6, 2.5, 0.025)
+    r = 2.5 * 0.025
     assert np.all(lo <= hi)
+    sp = np.hypot(v_e[:, 0], v_e[:, 1])
+    c = v_e[:, :2] * np.minimum(1.0, 3.0 / sp)[:, None]
+    corners = _box_corners(rot, lo, hi)
+    assert np.all(np.linalg.norm(corners, axis=2) <= 3.0 + 1e-12)
+    assert np.all(np.linalg.norm(corners - c[:, None, :], axis=2) <= r + 1e-12)
+    bc = np.einsum("nkj,nj->nk", rot[:, :2, :2], c)
+    assert np.all((bc >= lo[:, :2] - 1e-12) & (bc <= hi[:, :2] + 1e-12))
+    # vertical: its own speed limits and step; yaw rate: its own limit, no acceleration bound
+    cz = np.clip(v_e[:, 2], -1.0, 1.5)
+    np.testing.assert_allclose(lo[:, 2], np.maximum(-1.0, cz - r))
+    np.testing.assert_allclose(hi[:, 2], np.minimum(1.5, cz + r))
+    np.testing.assert_allclose(lo[:, 3], -1.6)
+    np.testing.assert_allclose(hi[:, 3], 1.6)
+    assert not accel[:, 3].any()
+    # from rest towards +x: the box's corner is the full acceleration along +x
+    rot1, lo1, hi1, _ = rows.velocity_command_box(np.zeros((1, 4)), np.array([[5.0, 0, 0, 0]]), 3.0, 1.5, 1.0,
+                                                  1.6, 2.5, 0.025)
+    far = _box_corners(rot1, lo1, hi1)[0]
+    np.testing.assert_allclose(far[np.argmax(far[:, 0])], [r, 0.0], atol=1e-15)
 
 
 def test_localization_gate():
