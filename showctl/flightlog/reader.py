@@ -66,6 +66,8 @@ class FlightLog:
         truncation_reason: what is missing and why, empty when nothing is.
         missing_s: show-time ranges (after_s, before_s) whose ticks are lost, in log order;
             ``-inf`` / ``inf`` for a range open at the start / to the end of the run.
+        notes: what the reader changed to make the log usable (e.g. drone names that were not
+            distinct strings), not data lost.
         n_skipped: malformed tick or event messages that were skipped (0 for showctl's own logs).
         skip_reason: the first of them, for the report.
     """
@@ -87,6 +89,7 @@ class FlightLog:
     n_skipped: int = 0
     skip_reason: str = ""
     missing_s: list[tuple[float, float]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def __getattr__(self, name: str) -> np.ndarray:
         # Per-drone fields as attributes: log.true_pose, log.status, ...
@@ -460,7 +463,8 @@ def read_log(path: str | Path) -> FlightLog:
             show = None
     elif tick_channel >= 0 or ticks:
         lost.append("the compiled show is missing or damaged")
-    names = _drone_names(show, info, stacks, lost)
+    notes: list[str] = []
+    names = _drone_names(show, info, stacks, lost, notes)
     if tick_channel < 0 and show is None:
         raise LogError(f"{path} holds no showctl flight data (no {schemas.TOPIC_TICK} channel and no show)",
                        hint="give a flight log written by `showctl simulate` or `showctl fly`")
@@ -473,27 +477,52 @@ def read_log(path: str | Path) -> FlightLog:
         tick=np.asarray(ticks, dtype=np.int64), t_s=t_s,
         deadline_missed=np.asarray(missed, dtype=bool), arrays=arrays, events=events,
         schema_names=tuple(schema_names), topics=topics, truncated=bool(reason), truncation_reason=reason,
-        n_skipped=n_skipped, skip_reason=first_skip, missing_s=missing,
+        n_skipped=n_skipped, skip_reason=first_skip, missing_s=missing, notes=notes,
     )
 
 
 def _drone_names(show: CompiledShow | None, info: dict[str, str], stacks: dict[str, _FieldStack],
-                 lost: list[str]) -> tuple[str, ...]:
-    """The drone names: the show's, else the log metadata's, else ``d0``, ``d1``, … (always strings)."""
+                 lost: list[str], notes: list[str]) -> tuple[str, ...]:
+    """The drone names: the show's, else the log metadata's, else ``d0``, ``d1``, …
+
+    Names are always distinct non-empty strings: a number becomes its text, anything else (null,
+    a list, an empty string) ``d<i>``, a repeated name gets ``#2``, ``#3``…, and ``notes`` says so.
+    """
+    raw: list[Any] | None = None
     if show is not None:
-        return tuple(str(n) for n in show.drone_names)
-    if "drone_names_json" in info:
+        raw = list(show.drone_names)
+    elif "drone_names_json" in info:
         try:
-            names = json.loads(info["drone_names_json"])
-        except (ValueError, TypeError):
-            names = None
-        if isinstance(names, list) and all(isinstance(n, str) for n in names):
-            return tuple(names)
-        lost.append("the drone names in the log metadata are damaged")
-    st = stacks["est_pose"]
-    shape = st.row_shape if st.row_shape is not None else (np.shape(st.plain[0]) if st.plain else ())
-    n = int(shape[0]) if shape else 0
-    return tuple(f"d{i}" for i in range(n))
+            doc = json.loads(info["drone_names_json"])
+        except (ValueError, TypeError, RecursionError):
+            doc = None
+        if isinstance(doc, list):
+            raw = doc
+        else:
+            lost.append("the drone names in the log metadata are damaged")
+    if raw is None:
+        st = stacks["est_pose"]
+        shape = st.row_shape if st.row_shape is not None else (np.shape(st.plain[0]) if st.plain else ())
+        return tuple(f"d{i}" for i in range(int(shape[0]) if shape else 0))
+    names: list[str] = []
+    seen: set[str] = set()
+    changed = False
+    for i, n in enumerate(raw):
+        if isinstance(n, str) and n.strip():
+            name = n
+        elif isinstance(n, (int, float)) and not isinstance(n, bool):
+            name, changed = str(n), True
+        else:
+            name, changed = f"d{i}", True
+        base, k = name, 2
+        while name in seen:
+            name, k, changed = f"{base}#{k}", k + 1, True
+        seen.add(name)
+        names.append(name)
+    if changed:
+        notes.append("the log's drone names were not distinct non-empty strings; shown as "
+                     + ", ".join(names[:5]) + ("…" if len(names) > 5 else ""))
+    return tuple(names)
 
 
 def _missing(scanner: _Scanner, holes: list[int], t_s: np.ndarray,

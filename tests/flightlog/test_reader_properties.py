@@ -204,3 +204,23 @@ def test_report_of_unreadable_bytes_exits_2_with_a_message(tmp_path: Path, data:
     assert r.exit_code == 2, r.output
     assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
     assert "Traceback" not in r.output and "error" in r.output.lower()
+
+
+# --- names ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("names", [(1, 2.5, "c"), (None, "b", ""), ("a", "a", "a"), (["x"], {"y": 1}, True)])
+def test_names_that_are_not_distinct_strings_are_coerced_and_said(tmp_path: Path, names) -> None:
+    """Issue 20 item 8: logs whose drone names were numbers or null crashed `report`."""
+    import dataclasses
+
+    show = dataclasses.replace(make_show(3, 2.0), drone_names=names)
+    path = tmp_path / "names.mcap"
+    rng = np.random.default_rng(0)
+    with FlightLogWriter(path, show, {"rate_hz": 40.0}) as w:
+        for k in range(40):
+            w.write_tick(make_tick(show, k, rng))
+    log = read_log(path)
+    assert len(set(log.drone_names)) == 3 and all(isinstance(n, str) and n for n in log.drone_names)
+    assert log.notes and "drone names" in log.notes[0]
+    r = CliRunner().invoke(app, ["report", str(path)])
+    assert r.exit_code in (0, 1), r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
