@@ -67,6 +67,9 @@ class DroneMode(IntEnum):
     LANDED = 4
     LOST = 5
     STOPPED = 6
+    RELEASED = 7
+    """Its autopilot left the guided mode (a pilot's switch, the firmware's own failsafe): no
+    longer commanded by showctl; its telemetry still feeds its peers."""
 
 
 @dataclass

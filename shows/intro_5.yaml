@@ -10,6 +10,8 @@ stage:
   min_separation: 0.8           # hard limit, judged
   inflation: 0.3                # the controller aims at d_safe = 1.1 m
   safety_model: velocity
+  tracking_bound: 0.5           # m: a flight tracking worse is not "flown" (simulate: 0.03-0.06 m
+                                # RMS, 0.40 m worst, where the rows slow cleo past dan)
   a_max: 1.0                    # m/s² of braking the safe-distance rows count on: 30 % of the
                                 # bebop2's tilt-limited 3.4 (at the paper's 0.2 the rows throttled
                                 # drones passing 1.5 m apart: tracking 0.4-0.6 m RMS, 2.4 m max;

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import dataclasses
 import math
 import os
 import signal
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.text import Text
 
 from showctl.cli import app, bench_app, fail
 from showctl.errors import ConfigError, FleetError, ShowctlError
@@ -64,18 +66,28 @@ def _load_fleet(fleet_path: Path, clock):
     return fleet
 
 
-def _countdown(console: Console, clock, stop_flag: list[bool], quiet: bool) -> None:
-    """Announce T-n each second until show time 0 (the clock is already set)."""
+def _countdown(console: Console, clock, stop_flag: list[bool], quiet: bool, arm=None, arm_at_s: float = -2.0) -> None:
+    """Announce T-n each second until show time 0 (the clock is already set); call ``arm()`` once
+    at show time ``arm_at_s`` (a real fleet arms shortly before the start: its firmware disarms a
+    vehicle left armed on the ground for DISARM_DELAY)."""
     last = None
+    armed = arm is None
     while True:
-        left = -clock.now_s()
+        now = clock.now_s()
+        if not armed and now >= arm_at_s:
+            armed = True
+            console.print("arming", highlight=False)
+            arm()
+            continue
+        left = -now
         if left <= 0 or stop_flag[0]:
             return
         n = int(math.ceil(left / 1.0))
         if n != last and not quiet:
             console.print(f"T-{n} s", highlight=False)
             last = n
-        clock.wait_until(min(0.0, -(n - 1)))
+        nxt = min(0.0, -(n - 1))
+        clock.wait_until(nxt if armed or arm_at_s >= nxt or arm_at_s < now else arm_at_s)
 
 
 @app.command()
@@ -136,14 +148,22 @@ def fly(
                                    kill_agent=kill_agent, plain=plain, backend=backend)
             code = run_conductor(show, ccfg, console)
             raise typer.Exit(code)
-        cfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / rate)
-        controller = LPController(cfg, backend)
         if fleet_path is None:
             fleet = virtual_fleet(show, faults, seed)
             kind = f"virtual drones (faults {faults}, seed {seed})"
         else:
             fleet = _load_fleet(fleet_path, None)  # its own clock; readings come in the caller's time
             kind = f"MAVLink fleet {fleet_path}"
+            airframe = fleet_profile(fleet)
+            if airframe is not None and airframe != show.profile:
+                # the LPs and the clearance model the vehicles that fly, not the show's platform
+                show = dataclasses.replace(show, profile=airframe)
+                kind += f", airframe {airframe.name}"
+            zero = getattr(fleet, "zero_heights", None)
+            if callable(zero) and getattr(fleet, "origin", None) is not None:
+                zero(show.stage.ground_z_m)
+        cfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / rate)
+        controller = LPController(cfg, backend)
         try:
             report = run_preflight(show, fleet, t_s=0.0, force=force)
         except BaseException:
@@ -157,7 +177,7 @@ def fly(
         if not report.ok:
             fleet.close()
             raise typer.Exit(2)
-        prepare = getattr(fleet, "prepare_show", None)  # a real fleet's hook: arm, set the mode
+        prepare = getattr(fleet, "prepare_show", None)  # a real fleet's hook: set the guided mode
         if callable(prepare):
             try:
                 prepare()
@@ -194,10 +214,17 @@ def fly(
     old = signal.signal(signal.SIGINT, on_sigint) if _main_thread() else None
     old_term = signal.signal(signal.SIGTERM, on_sigint) if _main_thread() else None
     dash = Dashboard(session.telemetry, console=console, live=not plain)
+    arm = getattr(fleet, "arm_for_show", None)
     try:
-        _countdown(console, clock, aborted, quiet=False)
+        try:
+            _countdown(console, clock, aborted, quiet=False, arm=arm if callable(arm) else None)
+        except ShowctlError as exc:  # arming refused: nothing has flown
+            writer.close()
+            _disarm_quietly(fleet)
+            raise fail(exc) from None
         if aborted[0] and clock.now_s() < 0:
             writer.close()
+            _disarm_quietly(fleet)
             console.print("aborted before the start: every drone is still on the ground")
             raise typer.Exit(130)
         console.print("[bold green]show clock running[/]  " + interp.prompt)
@@ -216,12 +243,34 @@ def fly(
         fleet.close()
     s = result.summary
     console.print(summary_renderable(s, title=f"fly {show.name}"))
-    console.print(f"landed {len(result.landed)}/{show.n_drones}" + (f"; LOST (check them!): {', '.join(result.lost)}" if result.lost else ""),
-                  highlight=False)
+    console.print(f"landed {len(result.landed)}/{show.n_drones}" + (f"; LOST (check them!): {', '.join(result.lost)}" if result.lost else "")
+                  + (f"; released to their autopilots: {', '.join(result.released)}" if result.released else "")
+                  + (f"; STILL ARMED: {', '.join(result.left_armed)}" if result.left_armed else ""),
+                  highlight=False, markup=False, soft_wrap=True)
+    verdict = result.verdict
+    console.print(Text(verdict.text, style="bold green" if verdict.flown else "bold red"), soft_wrap=True)
     console.print(f"control loop work per tick: p50 {result.tick_p50_ms:.2f} ms, p99 {result.tick_p99_ms:.2f} ms, "
                   f"max {result.tick_max_ms:.2f} ms (period {1e3 / rate:.1f} ms)", highlight=False)
     console.print(f"flight log: {result.log_path or log_path}", highlight=False)
     raise typer.Exit(0 if result.ok else 1)
+
+
+def fleet_profile(fleet):
+    """The one airframe profile a real fleet's vehicles share (None: none, or several)."""
+    profiles = getattr(fleet, "_profiles", None)
+    if not profiles:
+        return None
+    first = profiles[0]
+    return first if all(p == first for p in profiles) else None
+
+
+def _disarm_quietly(fleet) -> None:
+    disarm = getattr(fleet, "disarm", None)
+    if callable(disarm):
+        try:
+            disarm()
+        except Exception:
+            pass
 
 
 def _quiet_gc() -> None:

@@ -76,6 +76,10 @@ class StageSpec(Strict):
     """Time-horizon avoidance rows (``orca``, showctl's default) or none (the paper)."""
     ground_z: Coord = 0.0
     floor_release_height: NonNegM = 1.0
+    tracking_bound: PositiveM | None = None
+    """A flight that tracks worse than this (m) is not "flown"; default the inflation."""
+    home_tolerance: PositiveM = 0.5
+    """Preflight refuses real vehicles standing farther than this from their homes (m)."""
 
     @model_validator(mode="after")
     def _stage(self) -> StageSpec:
@@ -95,6 +99,8 @@ class StageSpec(Strict):
                 a_max_mps2=a,
                 ground_z_m=self.ground_z,
                 floor_release_height_m=self.floor_release_height,
+                tracking_bound_m=self.tracking_bound,
+                home_tolerance_m=self.home_tolerance,
                 peer_model=self.peer_model,
                 sidestep=self.sidestep,
                 braking_lag=self.braking_lag,

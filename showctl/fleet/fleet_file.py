@@ -31,6 +31,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from showctl.errors import ConfigError
+from showctl.fleet.origin import ShowOrigin
 from showctl.platform.profile import PlatformProfile, load_profile
 
 _CONNECTION = re.compile(r"^(udpin|udpout|udp|tcp|tcpin):[^:\s]+:\d{1,5}$")
@@ -59,6 +60,14 @@ class DroneLink(BaseModel):
     """``vehicle``: LOCAL_POSITION_NED, fresh only while EKF_STATUS_REPORT / ESTIMATOR_STATUS
     report a measured position; ``external``: showctl forwards a motion-capture / vision pose as
     VISION_POSITION_ESTIMATE and the pose's own stamps decide freshness."""
+    ekf_origin: Literal["gps", "set"] = "gps"
+    """With a fleet ``origin``: ``gps`` reads the vehicle's own EKF origin (GPS_GLOBAL_ORIGIN, taken
+    from its first GPS fix) and places its local frame in the show frame; ``set`` sends it the show
+    origin (SET_GPS_GLOBAL_ORIGIN), for vehicles without GPS (motion capture, vision)."""
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """``ekf_origin: set`` only: where the vehicle's local origin lies in the show frame, metres."""
+    yaw_deg: float = 0.0
+    """``ekf_origin: set`` only: heading of the vehicle's local east axis in the show frame, degrees CCW."""
 
     @field_validator("connection")
     @classmethod
@@ -83,6 +92,15 @@ class FleetFile(BaseModel):
     """No HEARTBEAT for this long → the drone's link is reported lost."""
     connect_timeout_s: float = Field(default=10.0, gt=0, le=120)
     """How long ``connect`` waits for every vehicle's first heartbeat and telemetry."""
+    origin: ShowOrigin | None = None
+    """The show frame on Earth (latitude, longitude, altitude AMSL, heading of +y). Without it each
+    vehicle's LOCAL_POSITION_NED is taken as the show frame (virtual drones, one shared origin)."""
+    ready_timeout_s: float = Field(default=90.0, gt=0, le=900)
+    """How long ``connect`` waits for every vehicle's estimator and pre-arm checks (a GPS vehicle
+    needs 30–40 s from boot)."""
+    takeoff_height_m: float = Field(default=0.3, gt=0.05, le=5.0)
+    """Velocity mode: the height of the autopilot's own take-off (MAV_CMD_NAV_TAKEOFF, needed
+    before ArduCopter GUIDED acts on velocity setpoints); the LPs take over above it."""
     drones: tuple[DroneLink, ...] = Field(min_length=1)
     """The vehicles, in fleet order."""
 

@@ -20,6 +20,7 @@ made). Arrival times, the vehicle-clock offset and the heartbeat timeout use it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import select
@@ -37,12 +38,15 @@ from showctl.fleet import mavlink_codec as codec
 from showctl.fleet.base import DroneReading, Fleet
 from showctl.fleet.fleet_file import DroneLink, FleetFile, load_fleet_file, resolve_profile
 from showctl.fleet.mavlink_failsafe import (
+    ARDUCOPTER_SHOW_PARAMS,
     ARDUPILOT_FAILSAFE_PARAMS,
     PX4_FAILSAFE_PARAMS,
     FailsafeReport,
     classify_failsafe,
+    judge_arducopter,
 )
 from showctl.fleet.mavlink_state import VehicleTracker
+from showctl.fleet.origin import ShowOrigin, VehicleFrame
 from showctl.platform.profile import PlatformProfile
 
 GCS_SYSTEM_ID = 255
@@ -94,6 +98,21 @@ class _Link:
     bad_data: int = 0
     sent_setpoints: int = 0
     skipped_setpoints: int = 0
+    frame: VehicleFrame = field(default_factory=VehicleFrame.identity)
+    """The vehicle's local frame in the show frame (identity without a fleet origin)."""
+    yaw_target_enu: float = math.nan
+    """Attitude mode: the heading target the quaternion carries (local ENU), integrated from ψ̇."""
+    last_attitude_send_s: float = math.nan
+    commanding: bool = False
+    """showctl set the guided mode: from then on a mode change is the vehicle leaving showctl."""
+    released: str | None = None
+    """Why the vehicle is no longer commanded (left the guided mode); None while it is."""
+    takeoff: str = "ground"
+    """Velocity mode: ground → requested (NAV_TAKEOFF sent) → flying (setpoints flow)."""
+    takeoff_since_s: float = math.nan
+    landing_handed: bool = False
+    armed_by_us: bool = False
+    events: list[str] = field(default_factory=list)
 
 
 class MavlinkFleet(Fleet):
@@ -118,6 +137,9 @@ class MavlinkFleet(Fleet):
         gcs_heartbeat_period_s: float = 1.0,
         start: bool = True,
         connect_timeout_s: float = 10.0,
+        origin: ShowOrigin | None = None,
+        ready_timeout_s: float = 90.0,
+        takeoff_height_m: float = 0.3,
     ) -> None:
         if not drones:
             raise ConfigError("a MAVLink fleet needs at least one drone")
@@ -136,6 +158,15 @@ class MavlinkFleet(Fleet):
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.gcs_heartbeat_period_s = float(gcs_heartbeat_period_s)
         self.connect_timeout_s = float(connect_timeout_s)
+        self.origin = origin
+        self.ready_timeout_s = float(ready_timeout_s)
+        self.takeoff_height_m = float(takeoff_height_m)
+        self.takeoff_trigger_mps = 0.03
+        """Velocity mode: a grounded vehicle is sent NAV_TAKEOFF once its LP asks to climb this fast
+        (the LP's step from a vehicle at rest is at most a·Δt, 0.06 m/s at 2.5 m/s² and 40 Hz)."""
+        self.guided_mode = (codec.ARDUCOPTER_MODE_GUIDED_NOGPS if self.command_mode == "attitude"
+                            else codec.ARDUCOPTER_MODE_GUIDED)
+        self._takeoff_threads: list[threading.Thread] = []
         self._specs = tuple(drones)
         self._profiles = tuple(resolve_profile(d, base_dir) for d in drones)
         self._links: list[_Link] = []
@@ -154,7 +185,8 @@ class MavlinkFleet(Fleet):
         spec: FleetFile = load_fleet_file(path)
         return cls(spec.drones, clock=clock, heartbeat_timeout_s=spec.heartbeat_timeout_s,
                    base_dir=Path(path).parent, start=start,
-                   connect_timeout_s=spec.connect_timeout_s)
+                   connect_timeout_s=spec.connect_timeout_s, origin=spec.origin,
+                   ready_timeout_s=spec.ready_timeout_s, takeoff_height_m=spec.takeoff_height_m)
 
     # --- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -180,41 +212,134 @@ class MavlinkFleet(Fleet):
                                            daemon=True)
         self._hb_thread.start()
 
-    def connect(self, timeout_s: float | None = None, read_speeds: bool = True) -> None:
-        """Wait until every vehicle sent a HEARTBEAT and LOCAL_POSITION_NED, then read its
-        WPNAV_SPEED_UP / WPNAV_SPEED_DN (cm/s) for the thrust scaling (attitude mode).
+    def connect(self, timeout_s: float | None = None, read_speeds: bool = True,
+                ready_timeout_s: float | None = None) -> None:
+        """Bring every vehicle to the point where a show can be flown, each step confirmed by it:
+
+        1. a HEARTBEAT from every vehicle (``timeout_s``, default ``connect_timeout_s``);
+        2. the telemetry showctl needs at its rates (MAV_CMD_SET_MESSAGE_INTERVAL, each ACKed);
+        3. AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE; the preflight judges parameters by it);
+        4. attitude mode: WPNAV_SPEED_UP / WPNAV_SPEED_DN (cm/s) for the thrust scaling;
+        5. the estimator ready: EKF_STATUS_REPORT vouching for a measured position and the
+           SYS_STATUS pre-arm health bit set (``ready_timeout_s``; no fixed sleep);
+        6. with a fleet origin: each vehicle's frame in the show frame (its GPS_GLOBAL_ORIGIN, or
+           SET_GPS_GLOBAL_ORIGIN for ``ekf_origin: set``).
 
         Raises:
-            FleetError: naming the drones that did not answer within ``timeout_s`` (real time;
-                default ``connect_timeout_s``).
+            FleetError: naming the drones and the step that failed.
         """
         timeout_s = self.connect_timeout_s if timeout_s is None else float(timeout_s)
-        deadline = time.monotonic() + timeout_s
-        missing = list(range(self.n_drones))
-        while missing and time.monotonic() < deadline:
-            missing = [i for i in missing if not self._ready(i)]
-            if missing:
-                self._stop.wait(0.02)
+        ready_timeout_s = self.ready_timeout_s if ready_timeout_s is None else float(ready_timeout_s)
+        missing = self._wait_links(lambda link: link.tracker.heartbeats > 0, timeout_s)
         if missing:
-            names = ", ".join(self.drone_names[i] for i in missing)
-            raise FleetError(f"no heartbeat and telemetry from {names} within {timeout_s:.1f} s",
-                             hint="check FLEET.yaml connections, system ids and that the "
-                             "vehicles stream LOCAL_POSITION_NED")
+            raise FleetError(f"no heartbeat from {', '.join(missing)} within {timeout_s:.1f} s",
+                             hint="check FLEET.yaml connections and system ids, and that the vehicles are on")
+        everyone = list(range(self.n_drones))
+        for msg_id, hz in codec.TELEMETRY_RATES_HZ.items():
+            got = self.command_long_many(everyone, codec.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz), 2.0)
+            bad = [f"{self.drone_names[i]} ({'no ACK' if r is None else f'MAV_RESULT {r}'})"
+                   for i, r in got.items() if r != codec.MAV_RESULT_ACCEPTED]
+            if bad:
+                raise FleetError(f"telemetry message {msg_id} at {hz:g} Hz refused: {', '.join(bad)}",
+                                 hint="the vehicle must support MAV_CMD_SET_MESSAGE_INTERVAL (ArduPilot ≥ 4.0, PX4)")
+        self.command_long_many(everyone, codec.MAV_CMD_REQUEST_MESSAGE, (codec.MSG_ID_AUTOPILOT_VERSION,), 2.0)
         if read_speeds and self.command_mode == "attitude":
             for i, link in enumerate(self._links):
-                got = self.read_params(i, ("WPNAV_SPEED_UP", "WPNAV_SPEED_DN"),
-                                       timeout_s=max(0.5, deadline - time.monotonic()))
+                got = self.read_params(i, ("WPNAV_SPEED_UP", "WPNAV_SPEED_DN"), timeout_s=2.0)
                 up, dn = got.get("WPNAV_SPEED_UP"), got.get("WPNAV_SPEED_DN")
                 if up is not None and math.isfinite(up) and up > 0:
                     link.climb_max_mps = up / 100.0
                 if dn is not None and math.isfinite(dn) and dn > 0:
                     link.descent_max_mps = abs(dn) / 100.0
+        missing = self._wait_links(self._link_ready, ready_timeout_s)
+        if missing:
+            detail = []
+            for i in (self.drone_names.index(n) for n in missing):
+                tr = self._links[i].tracker
+                why = [w for w, bad in (("estimator not vouching for a position", not tr.estimator_ok),
+                                        ("pre-arm checks failing", tr.prearm_ok is not True),
+                                        ("no LOCAL_POSITION_NED", tr.lpn_count == 0)) if bad]
+                detail.append(f"{self.drone_names[i]} ({', '.join(why) or 'no yaw'})")
+            raise FleetError(f"not ready within {ready_timeout_s:.0f} s: {'; '.join(detail)}",
+                             hint="a GPS vehicle needs 30-40 s from boot for its estimator; raise "
+                             "ready_timeout_s in FLEET.yaml or check the vehicle's pre-arm messages")
+        if self.origin is not None:
+            self._place_vehicles(self.origin, timeout_s=max(2.0, timeout_s))
 
-    def _ready(self, i: int) -> bool:
+    velocity_reference = "command"
+    """Velocity mode: ArduCopter GUIDED shapes the velocity target with its own acceleration and
+    jerk limits, so the LP steps from the target it last sent (see ShowRunner)."""
+
+    def zero_heights(self, ground_z_m: float = 0.0) -> dict[str, float]:
+        """Put each vehicle standing on the ground at show height ``ground_z_m``: the vertical
+        offset of its frame is taken from its own height at rest, as ArduPilot's relative altitude
+        is (a GPS origin's altitude is metres off; the barometric height from the ground is not).
+        Vehicles not on the ground keep their offset. Returns drone → the correction applied, m."""
+        out = {}
+        for name, link in zip(self.drone_names, self._links):
+            with link.cond:
+                tr = link.tracker
+                if not (tr.on_ground() and math.isfinite(tr.position_enu_m[2])):
+                    continue
+                z_show = link.frame.pose_to_show(np.concatenate([tr.position_enu_m, [0.0]]))[2]
+            dz = float(ground_z_m - z_show)
+            off = link.frame.offset_m
+            link.frame = VehicleFrame((off[0], off[1], off[2] + dz), link.frame.yaw_rad)
+            out[name] = dz
+        return out
+
+    def _wait_links(self, pred: Callable[[_Link], bool], timeout_s: float) -> list[str]:
+        """Wait (real time) until ``pred(link)`` holds for every link; the names of those that never did."""
+        deadline = time.monotonic() + timeout_s
+        missing = list(range(self.n_drones))
+        while True:
+            missing = [i for i in missing if not self._check(i, pred)]
+            if not missing or time.monotonic() >= deadline:
+                return [self.drone_names[i] for i in missing]
+            self._stop.wait(0.02)
+
+    def _check(self, i: int, pred: Callable[[_Link], bool]) -> bool:
         link = self._links[i]
         with link.cond:
-            tr = link.tracker
-            return tr.link_ok(self.clock()) and tr.lpn_count > 0 and math.isfinite(tr.yaw_enu_rad)
+            return bool(pred(link))
+
+    def _link_ready(self, link: _Link) -> bool:
+        tr = link.tracker
+        return (tr.link_ok(self.clock()) and tr.lpn_count > 0 and math.isfinite(tr.yaw_enu_rad)
+                and tr.ready)
+
+    def _place_vehicles(self, origin: ShowOrigin, timeout_s: float) -> None:
+        """Each vehicle's local frame in the show frame (see :mod:`showctl.fleet.origin`)."""
+        gps = [i for i, link in enumerate(self._links) if link.spec.ekf_origin == "gps"]
+        for i, link in enumerate(self._links):
+            if link.spec.ekf_origin == "set":
+                with link.send_lock:
+                    link.conn.mav.set_gps_global_origin_send(
+                        link.spec.system_id, int(round(origin.latitude_deg * 1e7)),
+                        int(round(origin.longitude_deg * 1e7)), int(round(origin.altitude_m * 1000)),
+                        int(time.time() * 1e6))
+                link.frame = VehicleFrame(tuple(float(x) for x in link.spec.offset_m),  # type: ignore[arg-type]
+                                          math.radians(link.spec.yaw_deg))
+        if not gps:
+            return
+        for i in gps:
+            with self._links[i].cond:
+                self._links[i].tracker.gps_origin = None
+        deadline = time.monotonic() + timeout_s
+        pending = list(gps)
+        while pending and time.monotonic() < deadline:
+            self.command_long_many(pending, codec.MAV_CMD_REQUEST_MESSAGE, (codec.MSG_ID_GPS_GLOBAL_ORIGIN,),
+                                   timeout_s=1.0, retries=1)
+            self._stop.wait(0.2)
+            pending = [i for i in pending if self._links[i].tracker.gps_origin is None]
+        if pending:
+            raise FleetError("no GPS_GLOBAL_ORIGIN from " + ", ".join(self.drone_names[i] for i in pending),
+                             hint="a GPS vehicle sets its EKF origin at its first fix; for vehicles "
+                             "without GPS use ekf_origin: set in FLEET.yaml")
+        for i in gps:
+            link = self._links[i]
+            lat, lon, alt = link.tracker.gps_origin  # type: ignore[misc]
+            link.frame = VehicleFrame.from_ekf_origin(origin, lat, lon, alt)
 
     def close(self) -> None:
         """Stop the threads (bounded joins) and close the connections."""
@@ -297,6 +422,20 @@ class MavlinkFleet(Fleet):
                     link.cond.notify_all()
                 else:
                     link.tracker.on_message(msg, arrival)
+                    if kind == "HEARTBEAT":
+                        self._watch_mode(link)
+
+    def _watch_mode(self, link: _Link) -> None:
+        """A vehicle showctl commands that leaves the guided mode (a pilot's switch, the firmware's
+        own failsafe) is released: no more setpoints; its telemetry still feeds its peers."""
+        mode = link.tracker.custom_mode
+        if not link.commanding or link.released is not None or mode == self.guided_mode:
+            return
+        if link.landing_handed and mode == codec.ARDUCOPTER_MODE_LAND:
+            return
+        link.released = (f"left {codec.mode_name(self.guided_mode)} for {codec.mode_name(mode)}"
+                         " (pilot or failsafe): no longer commanded")
+        link.events.append(link.released)
 
     def _heartbeat_loop(self) -> None:
         while not self._stop.wait(self.gcs_heartbeat_period_s):
@@ -320,6 +459,10 @@ class MavlinkFleet(Fleet):
         now = self.clock()
         with link.cond:
             r = link.tracker.reading(now)
+        if not link.frame.is_identity:
+            pose = r.pose if link.spec.localization == "external" else link.frame.pose_to_show(r.pose)
+            r = dataclasses.replace(r, pose=pose,
+                                    velocity=link.frame.velocity_to_show(r.velocity))
         # the caller's clock minus the fleet's, held while it stays within 5 ms so that a frozen
         # stamp stays frozen (both clocks are monotonic and run at the same rate)
         offset = t_s - now
@@ -337,70 +480,97 @@ class MavlinkFleet(Fleet):
         return r
 
     def send(self, t_s: float, commands: np.ndarray, mask: np.ndarray | None = None) -> None:
-        """Send (N, 4) ``commands`` to the drones in ``mask``: encoded for all drones at once
-        (vectorized frames), then one message per drone. Same rules as :meth:`send_one`."""
+        """Send (N, 4) show-frame ``commands`` to the drones in ``mask``, one message per drone.
+
+        Not sent: a non-finite command (the vehicle keeps its last setpoint), a vehicle released
+        from showctl (it left the guided mode) or whose landing was handed to its autopilot, and,
+        in velocity mode, a vehicle still on the ground or in its autopilot's take-off: ArduCopter
+        GUIDED does not act on velocity setpoints while landed, so the first climbing command
+        (≥ ``takeoff_trigger_mps``) starts MAV_CMD_NAV_TAKEOFF to ``takeoff_height_m`` instead and
+        the LP's setpoints flow once the vehicle reports itself in the air."""
         self._check_open()
         cmd, m = self.check_commands(commands, mask)
-        idx = np.flatnonzero(m)
-        if idx.size == 0:
-            return
-        boot_ms = self._boot_ms()
-        if self.command_mode == "attitude":
-            yaw = np.empty(idx.size)
-            now = self.clock()
-            for k, i in enumerate(idx):
-                with self._links[i].cond:
-                    yaw[k] = self._links[i].tracker.predicted_yaw_enu_rad(now)
-            up = np.array([self._links[i].climb_max_mps for i in idx])
-            dn = np.array([self._links[i].descent_max_mps for i in idx])
-            ok = np.isfinite(cmd[idx]).all(axis=1) & np.isfinite(yaw)
-            q, r, thrust = codec.encode_attitude_commands(
-                np.where(ok[:, None], cmd[idx], 0.0), np.where(ok, yaw, 0.0), up, dn)
-            for k, i in enumerate(idx):
-                link = self._links[i]
-                if not ok[k]:
-                    link.skipped_setpoints += 1
-                    continue
-                with link.send_lock:
-                    link.conn.mav.set_attitude_target_send(
-                        boot_ms, link.spec.system_id, link.spec.component_id,
-                        codec.ATTITUDE_TYPE_MASK, q[k].tolist(), 0.0, 0.0, float(r[k]),
-                        float(thrust[k]))
-                link.sent_setpoints += 1
-        else:
-            for i in idx:
-                self.send_one(t_s, int(i), cmd[i])
+        for i in np.flatnonzero(m):
+            self.send_one(t_s, int(i), cmd[i])
 
     def send_one(self, t_s: float, drone: int, command: np.ndarray) -> None:
-        """Send one (4,) command in the fleet's mode; a non-finite command is not sent (the
-        vehicle keeps its last setpoint, as the simulator does), nor an attitude command before
-        the vehicle's yaw is known."""
+        """Send one (4,) show-frame command in the fleet's mode (rules of :meth:`send`)."""
         self._check_open()
         link = self._links[drone]
         u = np.asarray(command, dtype=float).reshape(4)
-        if not np.all(np.isfinite(u)):
+        if link.released is not None or link.landing_handed or not np.all(np.isfinite(u)):
             link.skipped_setpoints += 1
             return
         boot_ms = self._boot_ms()
         sysid, comp = link.spec.system_id, link.spec.component_id
         if self.command_mode == "attitude":
+            now_mono = time.monotonic()
             with link.cond:
                 yaw = link.tracker.predicted_yaw_enu_rad(self.clock())
             if not math.isfinite(yaw):
                 link.skipped_setpoints += 1
                 return
-            tgt = codec.encode_attitude_command(u, yaw, link.climb_max_mps, link.descent_max_mps)
+            dt = 0.0 if not math.isfinite(link.last_attitude_send_s) else min(0.1, now_mono - link.last_attitude_send_s)
+            link.last_attitude_send_s = now_mono
+            link.yaw_target_enu = float(codec.advance_yaw_target(
+                np.array([link.yaw_target_enu]), np.array([yaw]), np.array([u[3]]), dt)[0])
+            tgt = codec.encode_attitude_command(u, link.yaw_target_enu, link.climb_max_mps, link.descent_max_mps)
             with link.send_lock:
                 link.conn.mav.set_attitude_target_send(
                     boot_ms, sysid, comp, tgt.type_mask, [float(x) for x in tgt.q_wxyz],
                     *(float(x) for x in tgt.body_rates_frd_radps), tgt.thrust)
         else:
-            vx, vy, vz, r = codec.encode_velocity_command(u)
+            if link.takeoff != "flying":
+                self._velocity_takeoff(drone, u)
+                if link.takeoff != "flying":
+                    link.skipped_setpoints += 1
+                    return
+            vx, vy, vz, r = codec.encode_velocity_command(link.frame.velocity_to_local(u))
             with link.send_lock:
                 link.conn.mav.set_position_target_local_ned_send(
                     boot_ms, sysid, comp, codec.MAV_FRAME_LOCAL_NED, codec.VELOCITY_TYPE_MASK,
                     0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0, r)
         link.sent_setpoints += 1
+
+    def _velocity_takeoff(self, drone: int, u: np.ndarray) -> None:
+        """The take-off state machine of one velocity-mode vehicle (never blocks the tick)."""
+        link = self._links[drone]
+        with link.cond:
+            tr = link.tracker
+            in_air = tr.landed_state == codec.LANDED_IN_AIR
+            z_local = float(tr.position_enu_m[2])
+            armed = tr.armed
+        if link.takeoff == "ground":
+            if in_air:  # already flying (e.g. a vehicle taken over after a restart)
+                link.takeoff = "flying"
+            elif armed and u[2] >= self.takeoff_trigger_mps:
+                link.takeoff = "requested"
+                link.takeoff_since_s = time.monotonic()
+                th = threading.Thread(target=self._takeoff_command, args=(drone,), daemon=True,
+                                      name=f"mavlink-takeoff-{self.drone_names[drone]}")
+                self._takeoff_threads.append(th)
+                th.start()
+        elif link.takeoff == "requested":
+            h = self.takeoff_height_m
+            # ArduCopter reports IN_AIR when its take-off completes; some vehicles settle a few cm
+            # short of the target (measured on SITL: 0.26 of 0.30 m, landed_state TAKEOFF)
+            slow = time.monotonic() - link.takeoff_since_s > 3.0 and math.isfinite(z_local) and z_local >= 0.5 * h
+            if in_air or slow or (math.isfinite(z_local) and z_local >= 0.8 * h):
+                link.takeoff = "flying"
+                link.events.append(f"take-off complete at {z_local:.2f} m: the LP flies")
+
+    def _takeoff_command(self, drone: int) -> None:
+        link = self._links[drone]
+        try:
+            r = self.command_long(drone, codec.MAV_CMD_NAV_TAKEOFF,
+                                  (0, 0, 0, math.nan, 0, 0, self.takeoff_height_m), timeout_s=1.5)
+        except FleetError:
+            return
+        if r == codec.MAV_RESULT_ACCEPTED:
+            link.events.append(f"autopilot take-off to {self.takeoff_height_m:.2f} m")
+        else:
+            link.events.append(f"take-off refused ({'no ACK' if r is None else f'MAV_RESULT {r}'}): retrying")
+            link.takeoff = "ground"
 
     # --- external localization ---------------------------------------------------------------
     def forward_external_pose(self, drone: int, stamp_s: float, pose_enu: np.ndarray) -> bool:
@@ -420,7 +590,7 @@ class MavlinkFleet(Fleet):
                 return False
             tr.on_external_pose(stamp_s, p)
             usec = int(max(0.0, stamp_s - tr.clock.offset_s) * 1e6)  # in the vehicle's clock
-        x, y, z, roll, pitch, yaw = codec.encode_vision_position(p)
+        x, y, z, roll, pitch, yaw = codec.encode_vision_position(link.frame.pose_to_local(p))
         with link.send_lock:
             link.conn.mav.vision_position_estimate_send(usec, x, y, z, roll, pitch, yaw)
         return True
@@ -578,18 +748,129 @@ class MavlinkFleet(Fleet):
         return self._links[drone].tracker
 
     def preflight_checks(self) -> list[Any]:
-        """Fleet checks for `fly`'s preflight: every vehicle's link-loss failsafe must hover or land
-        in place (never return-to-launch through the swarm). Unsafe vehicles are reported as
-        errors (``PreflightFinding``); safe vehicles add nothing."""
+        """Fleet checks for `fly`'s preflight, judged by each vehicle's firmware: an ArduPilot
+        vehicle (AUTOPILOT_VERSION answered) by :func:`judge_arducopter`; others by their
+        link-loss failsafe alone. A vehicle that sent no AUTOPILOT_VERSION is a finding."""
         from showctl.runtime.preflight import PreflightFinding
 
-        return [PreflightFinding("fleet", "error", f"{rep.drone}: link-loss failsafe {rep.action}: {rep.detail}", rep.drone)
-                for rep in self.read_failsafe() if not rep.ok]
+        out = []
+        for i in range(self.n_drones):
+            name = self.drone_names[i]
+            tr = self._links[i].tracker
+            fw = codec.firmware_version_text(tr.flight_sw_version)
+            if tr.flight_sw_version < 0:
+                out.append(PreflightFinding("fleet", "warning", f"{name}: no AUTOPILOT_VERSION: firmware unknown", name))
+            params = self.read_params(i, ARDUCOPTER_SHOW_PARAMS, timeout_s=2.0)
+            if params:
+                out += [PreflightFinding("fleet", f.severity, f.message, name) for f in judge_arducopter(name, fw, params)]
+                continue
+            rep = self.read_failsafe([i])[0]
+            if not rep.ok:
+                out.append(PreflightFinding("fleet", "error", f"{name}: link-loss failsafe {rep.action}: {rep.detail}", name))
+        return out
 
-    def prepare_show(self) -> None:
-        """Arm every vehicle before the show clock starts (the controllers fly the take-off).
-        Raises FleetError naming the vehicles that refused."""
-        self.arm()
+    def prepare_show(self, timeout_s: float = 3.0) -> None:
+        """Put every vehicle in the guided mode of the fleet's command mode (GUIDED for velocity,
+        GUIDED_NOGPS for attitude) and see it in each heartbeat. From then on a mode change is the
+        vehicle leaving showctl (:meth:`released`). Raises FleetError naming the vehicles that
+        refused or did not switch."""
+        self.set_mode(self.guided_mode, timeout_s=timeout_s)
+        missing = self._wait_links(lambda link: link.tracker.custom_mode == self.guided_mode, timeout_s)
+        if missing:
+            raise FleetError(f"{', '.join(missing)} did not report {codec.mode_name(self.guided_mode)} "
+                             f"in its heartbeat within {timeout_s:.0f} s")
+        for link in self._links:
+            link.commanding = True
+
+    def arm_for_show(self, timeout_s: float = 3.0) -> None:
+        """Arm every vehicle and see the armed flag in each heartbeat. Called shortly before show
+        time 0 (the firmware disarms a vehicle left on the ground armed for DISARM_DELAY, 10 s).
+        Raises FleetError naming the vehicles that refused (with their pre-arm messages)."""
+        try:
+            self.arm(timeout_s=timeout_s)
+        except FleetError as exc:
+            texts = [f"{self.drone_names[i]}: {t}" for i, link in enumerate(self._links)
+                     for _, _, t in link.tracker.status_texts[-3:] if "arm" in t.lower()]
+            raise FleetError(str(exc), hint="; ".join(texts) or exc.hint) from None
+        missing = self._wait_links(lambda link: link.tracker.armed, timeout_s)
+        if missing:
+            raise FleetError(f"{', '.join(missing)} accepted arming but its heartbeat does not say armed")
+        for link in self._links:
+            link.armed_by_us = True
+
+    # --- the show's life cycle, as the runner sees it ---------------------------------------------
+    def released(self) -> np.ndarray:
+        """(N,) bool: vehicles no longer commanded because they left the guided mode."""
+        return np.array([link.released is not None for link in self._links], dtype=bool)
+
+    def taking_off(self) -> np.ndarray:
+        """(N,) bool: velocity-mode vehicles in their autopilot's own take-off (NAV_TAKEOFF sent,
+        the LP not yet flying them): their tracking is not the LP's and is not judged."""
+        return np.array([link.takeoff == "requested" for link in self._links], dtype=bool)
+
+    def poll_events(self) -> list[tuple[int, str]]:
+        """(drone, message) of what happened on the vehicles since the last call: take-offs, mode
+        changes, the autopilot's warnings (STATUSTEXT severity ≤ WARNING)."""
+        out: list[tuple[int, str]] = []
+        for i, link in enumerate(self._links):
+            with link.cond:
+                texts, link.tracker.status_texts = link.tracker.status_texts, []
+                events, link.events = link.events, []
+            out += [(i, f"{self.drone_names[i]}: {e}") for e in events]
+            out += [(i, f"{self.drone_names[i]} autopilot: {t}") for _, sev, t in texts if sev <= 4]
+        return out
+
+    def hand_over_landing(self, drones: Sequence[int]) -> None:
+        """The runner hands these drones' last centimetres to their autopilots: LAND mode (the
+        firmware descends, touches down and disarms by itself); no more setpoints for them."""
+        idx = [int(i) for i in drones if not self._links[int(i)].landing_handed]
+        if not idx:
+            return
+        for i in idx:
+            self._links[i].landing_handed = True
+        threading.Thread(target=self._land_mode, args=(idx,), daemon=True, name="mavlink-land").start()
+
+    def _land_mode(self, idx: list[int]) -> None:
+        try:
+            got = self.command_long_many(idx, codec.MAV_CMD_DO_SET_MODE, (1.0, float(codec.ARDUCOPTER_MODE_LAND)), 2.0)
+        except FleetError:
+            return
+        for i, r in got.items():
+            self._links[i].events.append("LAND mode" if r == codec.MAV_RESULT_ACCEPTED else
+                                         f"LAND mode refused ({'no ACK' if r is None else f'MAV_RESULT {r}'})")
+
+    def land(self, drones: Sequence[int] | None = None, timeout_s: float = 2.0) -> None:
+        """Land in place through the autopilot (LAND mode; the vehicles then disarm themselves)."""
+        idx = self._all(drones)
+        for i in idx:
+            self._links[i].landing_handed = True
+        self._command_all(idx, "land", codec.MAV_CMD_DO_SET_MODE,
+                          (1.0, float(codec.ARDUCOPTER_MODE_LAND)), timeout_s)
+
+    def wait_disarmed(self, timeout_s: float = 15.0) -> list[str]:
+        """Wait (real time) until every vehicle showctl armed says disarmed; the names of those
+        still armed (each is handed LAND mode first if it is not landing already)."""
+        armed = [i for i, link in enumerate(self._links) if link.armed_by_us and link.tracker.armed
+                 and link.released is None]
+        rest = [i for i in armed if not self._links[i].landing_handed]
+        if rest:
+            try:
+                self.land(rest)
+            except FleetError:
+                pass
+        left = self._wait_links(lambda link: not (link.armed_by_us and link.tracker.armed
+                                                  and link.released is None), timeout_s)
+        return left
+
+    def vehicle_status(self, drone: int) -> dict[str, Any]:
+        """Mode, armed flag, estimator health and battery of one vehicle (for the log and the dashboard)."""
+        link = self._links[drone]
+        with link.cond:
+            tr = link.tracker
+            return {"mode": codec.mode_name(tr.custom_mode) if tr.custom_mode >= 0 else "?",
+                    "armed": tr.armed, "estimator_ok": tr.estimator_ok, "ekf_flags": tr.ekf_flags,
+                    "battery_frac": tr.battery_frac, "released": link.released,
+                    "firmware": codec.firmware_version_text(tr.flight_sw_version)}
 
     def armed(self, drone: int) -> bool:
         with self._links[drone].cond:

@@ -31,8 +31,15 @@ ATT_IGNORE_BODY_YAW_RATE = 4
 ATT_IGNORE_THRUST = 64
 ATT_IGNORE_ATTITUDE = 128
 
-ATTITUDE_TYPE_MASK = ATT_IGNORE_BODY_ROLL_RATE | ATT_IGNORE_BODY_PITCH_RATE
-"""SET_ATTITUDE_TARGET mask showctl sends (= 3): quaternion, body yaw rate and thrust used."""
+ATT_IGNORE_BODY_RATES = ATT_IGNORE_BODY_ROLL_RATE | ATT_IGNORE_BODY_PITCH_RATE | ATT_IGNORE_BODY_YAW_RATE
+ATTITUDE_TYPE_MASK = ATT_IGNORE_BODY_RATES
+"""SET_ATTITUDE_TARGET mask showctl sends (= 7): quaternion (roll, pitch and the yaw target) and
+thrust used, all three body rates ignored. ArduCopter takes the body rates only when all three are
+given and refuses the message when some but not all are ignored (mask 3: a yaw rate alone), so the
+turn is carried by the quaternion's yaw, a target the fleet integrates from the LP's yaw rate."""
+
+ATT_QUAT_UNIT_TOLERANCE = 1e-3
+"""ArduCopter refuses a quaternion whose norm is off 1 by more than this (Quaternion::is_unit_length)."""
 
 POS_IGNORE_X, POS_IGNORE_Y, POS_IGNORE_Z = 1, 2, 4
 POS_IGNORE_VX, POS_IGNORE_VY, POS_IGNORE_VZ = 8, 16, 32
@@ -95,10 +102,54 @@ FORCE_DISARM_MAGIC = 21196.0
 MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_DENIED = 0, 1, 2
 MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 3, 4
 
+ARDUCOPTER_MODE_STABILIZE = 0
+ARDUCOPTER_MODE_ALT_HOLD = 2
 ARDUCOPTER_MODE_GUIDED = 4
+ARDUCOPTER_MODE_LOITER = 5
+ARDUCOPTER_MODE_RTL = 6
 ARDUCOPTER_MODE_LAND = 9
+ARDUCOPTER_MODE_BRAKE = 17
+ARDUCOPTER_MODE_SMART_RTL = 21
 ARDUCOPTER_MODE_GUIDED_NOGPS = 20
 """ArduCopter custom modes (``Copter::Mode::Number``)."""
+
+ARDUCOPTER_MODE_NAMES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
+                         6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP",
+                         15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW", 20: "GUIDED_NOGPS",
+                         21: "SMART_RTL", 27: "AUTO_RTL"}
+
+
+def mode_name(custom_mode: int) -> str:
+    """ArduCopter's name of a custom mode, e.g. ``LOITER (5)``."""
+    return f"{ARDUCOPTER_MODE_NAMES.get(int(custom_mode), 'mode')} ({int(custom_mode)})"
+
+
+def firmware_version_text(flight_sw_version: int) -> str:
+    """AUTOPILOT_VERSION.flight_sw_version (0xMMmmPPTT) → ``4.7.0-dev`` ('?' when unknown)."""
+    if flight_sw_version is None or flight_sw_version < 0:
+        return "?"
+    v = int(flight_sw_version)
+    kind = {0: "-dev", 64: "-alpha", 128: "-beta", 192: "-rc", 255: ""}.get(v & 0xFF, f"-{v & 0xFF}")
+    return f"{v >> 24}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}{kind}"
+
+
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+SYS_STATUS_PREARM_CHECK = 1 << 28
+"""MAV_SYS_STATUS_PREARM_CHECK: SYS_STATUS health bit set while the pre-arm checks pass."""
+
+TELEMETRY_RATES_HZ: dict[int, float] = {
+    32: 20.0,   # LOCAL_POSITION_NED
+    30: 20.0,   # ATTITUDE
+    193: 10.0,  # EKF_STATUS_REPORT (the freshness rule's health reports)
+    1: 2.0,     # SYS_STATUS (pre-arm health, battery)
+    245: 5.0,   # EXTENDED_SYS_STATE (landed state)
+    147: 1.0,   # BATTERY_STATUS
+}
+"""Messages showctl asks every vehicle for (MAV_CMD_SET_MESSAGE_INTERVAL), Hz."""
+
+MSG_ID_AUTOPILOT_VERSION = 148
+MSG_ID_GPS_GLOBAL_ORIGIN = 49
 
 
 # --- thrust as climb rate --------------------------------------------------------------------
@@ -132,9 +183,8 @@ class AttitudeTarget:
     """Fields of one SET_ATTITUDE_TARGET.
 
     Attributes:
-        q_wxyz: (4,) NED/FRD attitude quaternion (w, x, y, z).
-        body_rates_frd_radps: (3,) body roll, pitch, yaw rate, FRD (roll and pitch rates are sent
-            as 0 and ignored by ``type_mask``).
+        q_wxyz: (4,) NED/FRD attitude quaternion (w, x, y, z), unit length.
+        body_rates_frd_radps: (3,) sent as 0 and ignored (``type_mask`` 7).
         thrust: climb-rate thrust in [0, 1] (0.5 = hold altitude).
         type_mask: :data:`ATTITUDE_TYPE_MASK`.
     """
@@ -146,46 +196,80 @@ class AttitudeTarget:
 
 
 def encode_attitude_command(
-    command: np.ndarray, yaw_enu_rad: float, climb_max_mps: float, descent_max_mps: float
+    command: np.ndarray, yaw_target_enu_rad: float, climb_max_mps: float, descent_max_mps: float
 ) -> AttitudeTarget:
     """showctl attitude command → SET_ATTITUDE_TARGET fields.
 
     Args:
-        command: (4,) u = [tilt_fwd_rad, tilt_left_rad, vz_mps (up), yaw_rate_radps (ENU, CCW)].
-        yaw_enu_rad: the drone's current yaw (ENU); the quaternion carries it so the vehicle does
-            not turn to a stale heading — the turn is commanded by the yaw rate.
+        command: (4,) u = [tilt_fwd_rad, tilt_left_rad, vz_mps (up), yaw_rate_radps (ENU, CCW)];
+            the yaw rate is not sent: it moves the yaw target (:func:`advance_yaw_target`).
+        yaw_target_enu_rad: the heading the vehicle is to hold (ENU), carried by the quaternion.
         climb_max_mps, descent_max_mps: the vehicle's own vertical speeds (thrust scaling).
     Returns:
-        The target: roll = −tilt_left, pitch = −tilt_fwd, yaw_NED = π/2 − ψ; body yaw rate
-        r = −ψ̇_ENU (the Euler yaw rate in FRD; equal to the body rate at level attitude).
+        The target: roll = −tilt_left, pitch = −tilt_fwd, yaw_NED = π/2 − ψ_target, body rates
+        ignored (type_mask 7), thrust from the climb rate.
     """
-    q, r, thrust = encode_attitude_commands(np.asarray(command, dtype=float).reshape(1, 4),
-                                            np.array([yaw_enu_rad], dtype=float),
-                                            np.array([climb_max_mps]), np.array([descent_max_mps]))
-    return AttitudeTarget(q_wxyz=q[0], body_rates_frd_radps=np.array([0.0, 0.0, float(r[0])]),
-                          thrust=float(thrust[0]))
+    q, thrust = encode_attitude_commands(np.asarray(command, dtype=float).reshape(1, 4),
+                                         np.array([yaw_target_enu_rad], dtype=float),
+                                         np.array([climb_max_mps]), np.array([descent_max_mps]))
+    return AttitudeTarget(q_wxyz=q[0], body_rates_frd_radps=np.zeros(3), thrust=float(thrust[0]))
 
 
 def encode_attitude_commands(
-    commands: np.ndarray, yaw_enu_rad: np.ndarray, climb_max_mps: np.ndarray,
+    commands: np.ndarray, yaw_target_enu_rad: np.ndarray, climb_max_mps: np.ndarray,
     descent_max_mps: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray]:
     """Vectorized :func:`encode_attitude_command` for N drones.
 
     Args:
-        commands: (N, 4) attitude commands; yaw_enu_rad, climb_max_mps, descent_max_mps: (N,).
+        commands: (N, 4) attitude commands; yaw_target_enu_rad, climb_max_mps, descent_max_mps: (N,).
     Returns:
-        q_wxyz (N, 4), body_yaw_rate_frd_radps (N,), thrust (N,) in [0, 1].
+        q_wxyz (N, 4) unit quaternions, thrust (N,) in [0, 1].
     """
     u = np.asarray(commands, dtype=float)
     up, dn = np.asarray(climb_max_mps, dtype=float), np.asarray(descent_max_mps, dtype=float)
     if np.any(~(up > 0)) or np.any(~(dn > 0)):
         raise ValueError("climb and descent speeds must be positive")
-    q = frames.mavlink_attitude_quat(u[:, 0], u[:, 1], np.asarray(yaw_enu_rad, dtype=float))
-    r = np.asarray(frames.yaw_rate_enu_to_ned(u[:, 3]), dtype=float)
+    q = np.asarray(frames.mavlink_attitude_quat(u[:, 0], u[:, 1], np.asarray(yaw_target_enu_rad, dtype=float)),
+                   dtype=float).reshape(-1, 4)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
     vz = u[:, 2]
     thrust = np.clip(0.5 + 0.5 * vz / np.where(vz >= 0, up, dn), 0.0, 1.0)
-    return np.asarray(q, dtype=float).reshape(-1, 4), r.reshape(-1), thrust
+    return q, thrust
+
+
+def advance_yaw_target(
+    target_enu_rad: np.ndarray, yaw_now_enu_rad: np.ndarray, yaw_rate_enu_radps: np.ndarray,
+    dt_s: float | np.ndarray, max_lead_rad: float = math.radians(30.0),
+) -> np.ndarray:
+    """Integrate the LP's yaw rate into the heading target an attitude command carries.
+
+    target ← target + ψ̇·Δt, kept within ±``max_lead_rad`` of the vehicle's present yaw (a vehicle
+    that cannot turn as fast is not wound up; a target never leads by more than the bound).
+    A non-finite target starts at the present yaw. All (N,) arrays, ENU radians; wrapped to (−π, π].
+    """
+    now = np.asarray(yaw_now_enu_rad, dtype=float)
+    tgt = np.where(np.isfinite(target_enu_rad), np.asarray(target_enu_rad, dtype=float), now)
+    rate = np.nan_to_num(np.asarray(yaw_rate_enu_radps, dtype=float))
+    lead = frames.wrap_angle(tgt + rate * np.asarray(dt_s, dtype=float) - now)
+    lead = np.clip(lead, -max_lead_rad, max_lead_rad)
+    return np.asarray(frames.wrap_angle(now + lead), dtype=float)
+
+
+def attitude_target_acceptable(q_wxyz: np.ndarray, type_mask: int) -> str | None:
+    """Why ArduCopter (GUIDED_NOGPS, ``handle_message_set_attitude_target``) refuses a
+    SET_ATTITUDE_TARGET, or None when it takes it: thrust ignored; some but not all body rates
+    ignored; a quaternion (when used) not unit length within :data:`ATT_QUAT_UNIT_TOLERANCE`."""
+    if type_mask & ATT_IGNORE_THRUST:
+        return "thrust ignored"
+    rates = type_mask & ATT_IGNORE_BODY_RATES
+    if rates not in (0, ATT_IGNORE_BODY_RATES):
+        return f"body rates partly ignored (type_mask {type_mask})"
+    if not type_mask & ATT_IGNORE_ATTITUDE:
+        q = np.asarray(q_wxyz, dtype=float)
+        if not np.all(np.isfinite(q)) or abs(float(np.dot(q, q)) - 1.0) > ATT_QUAT_UNIT_TOLERANCE:
+            return "quaternion not unit length"
+    return None
 
 
 def decode_attitude_target(

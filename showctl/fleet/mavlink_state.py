@@ -129,6 +129,19 @@ class VehicleTracker:
         self.external_pose = np.full(4, math.nan)
         self.external_stamp_s = -math.inf
         self.messages = 0
+        self.system_status = -1
+        self.prearm_ok: bool | None = None
+        """SYS_STATUS pre-arm health bit (None until a SYS_STATUS reports it)."""
+        self.ekf_flags = -1
+        self.estimator_ok = False
+        """The latest health report vouches for a measured position (EKF_STATUS_REPORT)."""
+        self.flight_sw_version = -1
+        """AUTOPILOT_VERSION.flight_sw_version (0xMMmmPPTT), −1 before it arrived."""
+        self.gps_origin: tuple[float, float, float] | None = None
+        """GPS_GLOBAL_ORIGIN (latitude_deg, longitude_deg, altitude_m AMSL)."""
+        self.status_texts: list[tuple[float, int, str]] = []
+        """STATUSTEXT (arrival, severity, text) not yet taken by the fleet."""
+        self.heartbeats = 0
 
     # --- input -------------------------------------------------------------------------------
     def on_message(self, msg: Any, arrival_s: float) -> None:
@@ -160,6 +173,8 @@ class VehicleTracker:
         self.last_heartbeat_arrival_s = arrival_s
         self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
         self.custom_mode = int(msg.custom_mode)
+        self.system_status = int(msg.system_status)
+        self.heartbeats += 1
 
     def _local_position(self, msg: Any, arrival_s: float) -> None:
         stamp = self._stamp_ms(msg.time_boot_ms, arrival_s)
@@ -209,6 +224,8 @@ class VehicleTracker:
         ok = codec.ekf_position_healthy(int(msg.flags), float(msg.pos_horiz_variance),
                                         float(msg.pos_vert_variance))
         # EKF_STATUS_REPORT has no stamp: it vouches up to the latest vehicle time on the link.
+        self.ekf_flags = int(msg.flags)
+        self.estimator_ok = ok
         self._health_report(ok, self.last_vehicle_stamp_s, arrival_s)
 
     def _estimator_status(self, msg: Any, arrival_s: float) -> None:
@@ -239,11 +256,29 @@ class VehicleTracker:
             self._battery_from_status = True
 
     def _sys_status(self, msg: Any, arrival_s: float) -> None:
+        if int(msg.onboard_control_sensors_present) & codec.SYS_STATUS_PREARM_CHECK:
+            self.prearm_ok = bool(int(msg.onboard_control_sensors_health) & codec.SYS_STATUS_PREARM_CHECK)
         if self._battery_from_status:
             return  # BATTERY_STATUS is preferred when the vehicle sends it
         frac = codec.battery_fraction(int(msg.battery_remaining))
         if math.isfinite(frac):
             self.battery_frac = frac
+
+    def _autopilot_version(self, msg: Any, arrival_s: float) -> None:
+        self.flight_sw_version = int(msg.flight_sw_version)
+
+    def _gps_global_origin(self, msg: Any, arrival_s: float) -> None:
+        self.gps_origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+
+    def _statustext(self, msg: Any, arrival_s: float) -> None:
+        text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) else str(msg.text)
+        self.status_texts.append((arrival_s, int(msg.severity), text.rstrip("\x00")))
+        del self.status_texts[:-50]
+
+    @property
+    def ready(self) -> bool:
+        """The vehicle's estimator vouches for its position and its pre-arm checks pass."""
+        return bool(self.estimator_ok and self.prearm_ok)
 
     # --- output ------------------------------------------------------------------------------
     def link_ok(self, t_s: float) -> bool:
@@ -307,4 +342,7 @@ _HANDLERS = {
     "EXTENDED_SYS_STATE": VehicleTracker._extended_sys_state,
     "BATTERY_STATUS": VehicleTracker._battery_status,
     "SYS_STATUS": VehicleTracker._sys_status,
+    "AUTOPILOT_VERSION": VehicleTracker._autopilot_version,
+    "GPS_GLOBAL_ORIGIN": VehicleTracker._gps_global_origin,
+    "STATUSTEXT": VehicleTracker._statustext,
 }

@@ -162,9 +162,35 @@ def _generic_velocity() -> PlatformProfile:
     )
 
 
+def _sitl_copter() -> PlatformProfile:
+    """ArduCopter SITL's quad (``--model +``) flown in GUIDED with velocity setpoints.
+
+    Limits from its defaults (ArduCopter 4.7: WPNAV_SPEED_UP 250 cm/s, WPNAV_SPEED_DN 150 cm/s,
+    WPNAV_ACCEL 250 cm/s², ANGLE_MAX 30°), planned within with room for its position controller:
+    the show plans 3 m/s and 2 m/s² horizontally, 1.5 / 1.0 m/s vertically. Response measured on
+    SITL (docs/mavlink.md): velocity steps reach 63 % in about 0.45 s, so the lag distance uses an
+    attitude lag of 0.3 s and a command latency of 0.1 s (the UDP link and the 40 Hz tick)."""
+    return PlatformProfile(
+        name="sitl-copter",
+        command_mode="velocity",
+        max_tilt_rad=math.radians(30.0),
+        max_horizontal_speed_mps=3.0,
+        max_horizontal_accel_mps2=2.0,
+        max_climb_speed_mps=1.5,
+        max_descent_speed_mps=1.0,
+        max_yaw_rate_radps=math.radians(90.0),
+        attitude_lag_s=0.3,
+        vertical_lag_s=0.4,
+        command_latency_s=0.1,
+        velocity_mode_max_accel_mps2=2.5,
+        battery_flight_time_s=20 * 60.0,
+    )
+
+
 PROFILES: dict[str, PlatformProfile] = {
     "bebop2": PlatformProfile(),
     "generic_velocity": _generic_velocity(),
+    "sitl-copter": _sitl_copter(),
 }
 """Built-in profiles by name."""
 

@@ -386,7 +386,7 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, validator
                   + (f"; LOST (check them!): {', '.join(names[i] for i in np.flatnonzero(lost))}" if lost.any() else "")
                   + f"; state messages accepted {validator.accepted}, rejected {rej}"
                   + (f" {dict(validator.rejected)}" if rej else "") + f"; conductor deadline misses {misses}",
-                  highlight=False)
+                  highlight=False, markup=False, soft_wrap=True)  # one line: scripts and tests match it
     if cfg.log_path is not None:
         console.print(f"flight log: {cfg.log_path}", highlight=False)
     return 0 if not lost.any() else 1

@@ -33,6 +33,7 @@ from showctl.records import DroneMode, Event, EventKind, TickRecord
 from showctl.runtime.clock import RealTimeClock
 from showctl.runtime.runner import _CONTROLLED, OperatorCommands, RunOptions, ShowRunner
 from showctl.runtime.summary import RunSummary
+from showctl.runtime.verdict import FlightVerdict, flight_verdict
 
 ActionKind = Literal["hold", "resume", "land", "stop", "quit"]
 _FLYING = (int(DroneMode.SHOW), int(DroneMode.HOLD), int(DroneMode.LANDING))
@@ -105,6 +106,8 @@ class FlyOptions:
     landing_stuck_s: float = 5.0
     """A landing drone that has not come 5 cm lower in this long (hemmed in by its peers'
     constraints, e.g. a lost peer's growing margin) is handed to its autopilot's land-in-place."""
+    disarm_timeout_s: float = 15.0
+    """A real fleet: after the loop, how long to wait for every vehicle showctl armed to say disarmed."""
     background_physics: bool = True
     """Virtual drones (the simulator fleet) integrate their physics in their own thread while the
     loop sleeps until the next tick, as real drones fly on their own; the results are the same
@@ -228,11 +231,22 @@ class FlyResult:
     tick_p99_ms: float = math.nan
     """Work per tick of the control loop (sleep excluded), wall ms."""
     tick_max_ms: float = math.nan
+    released: list[str] = field(default_factory=list)
+    """Drones released to their autopilots (they left the guided mode mid-show)."""
+    left_armed: list[str] = field(default_factory=list)
+    """Vehicles showctl armed that still said armed at the end."""
+    stopped: list[str] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> FlightVerdict:
+        """Flown, or not with every reason (:mod:`showctl.runtime.verdict`)."""
+        return flight_verdict(self.summary, self.landed, self.lost, self.released, self.left_armed, self.stopped)
 
     @property
     def ok(self) -> bool:
-        """Everyone landed, none lost, hard limits held."""
-        return not self.lost and len(self.landed) == len(self.summary.drone_names) and self.summary.hard_limits_ok
+        """The show was flown: all took off, tracked within the bound, held the hard limits,
+        landed and disarmed; none lost or released."""
+        return self.verdict.flown
 
 
 class FlySession:
@@ -366,10 +380,18 @@ class FlySession:
         state = runner.last_state
         on_ground = np.asarray(state.on_ground) if state is not None else np.zeros(show.n_drones, bool)
         lost = [names[i] for i in np.flatnonzero(runner.mode == int(DroneMode.LOST))]
+        released = [names[i] for i in np.flatnonzero(runner.mode == int(DroneMode.RELEASED))]
+        stopped = [names[i] for i in np.flatnonzero(runner.mode == int(DroneMode.STOPPED))]
         landed = [names[i] for i in np.flatnonzero(on_ground & (runner.mode != int(DroneMode.LOST)))]
+        left_armed: list[str] = []
+        wait_disarmed = getattr(self.fleet, "wait_disarmed", None)
+        if callable(wait_disarmed):  # "landed" means disarmed for a real vehicle
+            left_armed = list(wait_disarmed(self.options.disarm_timeout_s))
+            landed = [n for n in landed if n not in left_armed]
         log_path = getattr(self.writer, "path", None)
         return FlyResult(runner.summary, runner.events, landed, lost, log_path, self.quitting,
-                         self.clock.percentile_ms(50), self.clock.percentile_ms(99), self.clock.percentile_ms(100))
+                         self.clock.percentile_ms(50), self.clock.percentile_ms(99), self.clock.percentile_ms(100),
+                         released, left_armed, stopped)
 
 
 def _emergency_land(fleet: Fleet) -> None:

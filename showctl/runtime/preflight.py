@@ -75,7 +75,7 @@ def _normalize(item: Any) -> PreflightFinding:
 
 
 def run_preflight(show: CompiledShow, fleet: Fleet, t_s: float = 0.0, force: bool = False,
-                  home_tolerance_m: float = 0.5, pose_max_age_s: float = 0.5,
+                  home_tolerance_m: float | None = None, pose_max_age_s: float = 0.5,
                   min_battery_frac: float = 0.3, clearance=None) -> PreflightReport:
     """Run every preflight check.
 
@@ -91,6 +91,8 @@ def run_preflight(show: CompiledShow, fleet: Fleet, t_s: float = 0.0, force: boo
     """
     rep = PreflightReport()
     names = show.drone_names
+    if home_tolerance_m is None:
+        home_tolerance_m = show.stage.home_tolerance_m
     rep.checks.append("clearance")
     if force:
         rep.findings.append(PreflightFinding("clearance", "warning", "static clearance skipped (--force)"))

@@ -50,6 +50,8 @@ def _mode_table(*modes: DroneMode) -> np.ndarray:
 _CONTROLLED = _mode_table(DroneMode.SHOW, DroneMode.HOLD, DroneMode.LANDING)
 _IN_SHOW = _mode_table(DroneMode.SHOW, DroneMode.HOLD)
 _DOWN = _mode_table(DroneMode.LANDED, DroneMode.STOPPED)
+_AUTOPILOT_OWNS = _mode_table(DroneMode.LOST, DroneMode.RELEASED)
+"""Drones whose own autopilot flies them now: the loop does not wait for them to land."""
 _IS_FALLBACK = np.zeros(max(int(s) for s in LPStatus) + 1, dtype=bool)
 _IS_FALLBACK[_FALLBACKS] = True
 SAFETY_DENSE_MAX = 256
@@ -166,6 +168,15 @@ class ShowRunner:
         self._link_down_since = np.full(n, np.nan)
         self._late_streak = 0
         self.last_state = None
+        self._released = getattr(fleet, "released", None)
+        self._poll_events = getattr(fleet, "poll_events", None)
+        self._hand_over = getattr(fleet, "hand_over_landing", None)
+        self._taking_off = getattr(fleet, "taking_off", None)
+        """A real fleet's hooks: vehicles that left showctl's guided mode, the autopilots' own
+        events, the landing's hand-over to the autopilot (LAND mode); the simulator has none."""
+        self._command_reference = (fleet.command_mode == "velocity"
+                                   and getattr(fleet, "velocity_reference", "estimate") == "command")
+        self._last_command = np.full((n, 4), np.nan)
         self.end_when_settled = False
         """End as soon as every drone is down, before the show's end (fly sets it on quit)."""
         """The FleetState of the latest tick (link, battery, on_ground for the dashboard)."""
@@ -326,8 +337,17 @@ class ShowRunner:
             if opts.predict_velocity and self.fleet.command_mode == "attitude":
                 vel = predict_velocity(vel, state.velocity_stamp_s, t, self._history, cfg.profile)
             est = predict_poses(state.pose, state.pose_stamp_s, vel, t, cfg.localization_timeout_s)
+            lp_vel = vel
+            if self._command_reference:
+                # the autopilot shapes its velocity target itself (accel and jerk limits): the LP's
+                # step |v − v_ref| ≤ a·Δt is taken from the target it holds, not from a measured
+                # velocity that trails it by the vehicle's lag (which held the command to the
+                # measurement ± 6 cm/s and let the vehicle coast past its trajectory, SITL)
+                have = np.isfinite(self._last_command).all(axis=1)
+                lp_vel = np.where(have[:, None], self._last_command, vel)
             self._apply_operator(t, est)
             self._links(t, state, est)
+            self._autopilots(t)
 
             # landing handover: the end of the trajectory near the ground goes to the autopilot
             done = (t >= self._traj_end) | (self.mode == int(DroneMode.LANDING))
@@ -337,11 +357,13 @@ class ShowRunner:
                 self.mode[hand] = int(DroneMode.LANDED)  # autopilot descends; controller off
                 for i in np.flatnonzero(hand):
                     self._event(t, EventKind.DRONE_LANDED, (i,), f"{show.drone_names[i]} handed to the autopilot to land")
+                if self._hand_over is not None:
+                    self._hand_over(np.flatnonzero(hand).tolist())
 
             dpose, dvel, dacc = self._targets(t, est)
             control = _CONTROLLED[self.mode] & state.link_ok
             shared = self.bus.snapshot(t)
-            inputs = ControlInputs(t, ids[control], est[control], vel[control],
+            inputs = ControlInputs(t, ids[control], est[control], lp_vel[control],
                                    state.pose_stamp_s[control], dpose[control], dvel[control], shared,
                                    dacc[control])
             command = np.zeros((n, 4))
@@ -376,6 +398,8 @@ class ShowRunner:
             command[autopilot] = 0.0
             command[autopilot & ~state.on_ground, 2] = -opts.handover_descent_mps
             self.fleet.send(t, command, control | autopilot)
+            if self._command_reference:
+                self._last_command = np.where(control[:, None], command, np.nan)
             self._history.add(t, command, est[:, 3])
             intents = np.where(control[:, None], lp_v[:, :3], vel[:, :3]) if opts.share_intent else None
             # every drone with a link shares, landed ones too: a silent landed drone would
@@ -415,7 +439,10 @@ class ShowRunner:
             self._outside = out_now
             tracking = np.linalg.norm(judge[:, :3] - self._nominal_pose[:, :3], axis=1)
             tracked = self.mode == int(DroneMode.SHOW)
-            self._summary.add(t, pair, tracking, tracked, fence_out, inner_out, status, solve_s, lost_now, late > opts.dt_s)
+            if self._taking_off is not None:  # the autopilot's own take-off is not the LP's tracking
+                tracked = tracked & ~np.asarray(self._taking_off(), dtype=bool)
+            self._summary.add(t, pair, tracking, tracked, fence_out, inner_out, status, solve_s, lost_now, late > opts.dt_s,
+                              judge[:, 2] - stage.ground_z_m)
 
             rec = TickRecord(
                 tick=k, t_s=t, true_pose=np.array(state.true_pose), true_velocity=np.array(state.true_velocity),
@@ -429,11 +456,27 @@ class ShowRunner:
             yield rec
             k += 1
             down = _DOWN[self.mode] & state.on_ground
-            settled = np.all(down | (self.mode == int(DroneMode.LOST)))
+            settled = np.all(down | _AUTOPILOT_OWNS[self.mode])
             if (t >= end or self.end_when_settled) and (settled or t >= deadline):
                 break
         landed = int(np.sum(state.on_ground))
         self.summary = self._summary.finish(time.perf_counter() - wall0, landed, len(self.events))
+        self.summary.tracking_limit_m = stage.tracking_limit_m
+
+    def _autopilots(self, t_s: float) -> None:
+        """A real fleet's news: its autopilots' events, and vehicles released from showctl (they
+        left the guided mode): marked RELEASED, no longer commanded, still the others' peers."""
+        if self._poll_events is not None:
+            for i, message in self._poll_events():
+                self._event(t_s, EventKind.INFO, (int(i),), message)
+        if self._released is None:
+            return
+        gone = np.asarray(self._released(), dtype=bool) & (self.mode != int(DroneMode.RELEASED))
+        for i in np.flatnonzero(gone & (self.mode != int(DroneMode.STOPPED))):
+            was = DroneMode(int(self.mode[i])).name
+            self.mode[i] = int(DroneMode.RELEASED)
+            self._event(t_s, EventKind.LINK_LOST, (i,), f"{self.show.drone_names[i]}: released from the show "
+                        f"while {was}: its autopilot flies it (the others keep clear of it)")
 
     def _links(self, t_s: float, state, est: np.ndarray) -> None:
         """Link-loss events; a drone down longer than ``link_lost_after_s`` is marked LOST, and

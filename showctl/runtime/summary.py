@@ -51,6 +51,11 @@ class RunSummary:
     wall_s: float = float("nan")
     landed: int = 0
     events: int = 0
+    max_height_m: list[float] = field(default_factory=list)
+    """Per drone, the greatest height above the ground it reached (judged pose): a drone that
+    never left the ground did not fly the show."""
+    tracking_limit_m: float = float("nan")
+    """The stage's tracking bound the verdict judges ``tracking_max_m`` against."""
 
     @property
     def hard_separation_ok(self) -> bool:
@@ -88,10 +93,12 @@ class SummaryAccumulator:
         self._losses = np.zeros(n, dtype=np.int64)
         self._status = np.zeros(len(LPStatus), dtype=np.int64)
         self._solve: list[np.ndarray] = []
+        self._height = np.full(n, -np.inf)
 
     def add(self, t_s: float, pair_min: tuple[float, int, int] | None, tracking_m: np.ndarray,
             tracked: np.ndarray, fence_out_m: np.ndarray, inner_out_m: np.ndarray,
-            status: np.ndarray, solve_s: np.ndarray, lost_now: np.ndarray, deadline_missed: bool) -> None:
+            status: np.ndarray, solve_s: np.ndarray, lost_now: np.ndarray, deadline_missed: bool,
+            height_m: np.ndarray | None = None) -> None:
         s = self.s
         s.ticks += 1
         s.duration_s = t_s
@@ -117,12 +124,15 @@ class SummaryAccumulator:
         if run.any():
             self._solve.append(solve_s[run].astype(np.float32))
         self._losses += lost_now
+        if height_m is not None:
+            self._height = np.fmax(self._height, height_m)
         s.deadline_misses += int(deadline_missed)
 
     def finish(self, wall_s: float, landed: int, events: int) -> RunSummary:
         s = self.s
         s.tracking_rms_m = np.sqrt(self._sq / np.maximum(self._count, 1)).tolist()
         s.tracking_max_m = self._max.tolist()
+        s.max_height_m = np.where(np.isfinite(self._height), self._height, np.nan).tolist()
         s.localization_losses = self._losses.tolist()
         s.status_counts = {LPStatus(i).name: int(c) for i, c in enumerate(self._status) if c}
         if self._solve:

@@ -23,7 +23,7 @@ from showctl.records import Active, DroneMode, LPStatus
 from showctl.runtime.fly import LiveTelemetry, LiveView
 
 _ACTIVE_LETTERS = ((Active.PEER, "P"), (Active.FENCE, "F"), (Active.TILT, "T"), (Active.LIMIT, "L"), (Active.GATE, "G"), (Active.AVOID, "A"))
-_MODE_STYLE = {"SHOW": "green", "HOLD": "yellow", "LANDING": "cyan", "LANDED": "dim", "LOST": "bold red",
+_MODE_STYLE = {"SHOW": "green", "HOLD": "yellow", "LANDING": "cyan", "LANDED": "dim", "LOST": "bold red", "RELEASED": "bold magenta",
                "STOPPED": "bold red", "GROUND": "dim"}
 
 

@@ -6,7 +6,7 @@ stage:
   min_separation: 0.8
   inflation: 0.3
   safety_model: velocity
-  a_max: 0.2
+  a_max: 1.0                    # as the sample shows (at the paper's 0.2 the rows throttle drones passing 1.5 m apart: 2.8 m worst tracking)
 fleet:
   platform: bebop2
   names: [ana, ben, cleo, dan, eva]

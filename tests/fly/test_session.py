@@ -29,7 +29,10 @@ def test_hold_then_resume_rejoins_at_a_bounded_speed(short_show):
     rec = Recorder()
     s = make_session(short_show, keys=[(6.0, "h"), (9.0, "r")], on_tick=rec)
     res = s.run()
-    assert res.ok
+    assert len(res.landed) == 5 and not res.lost and res.summary.hard_limits_ok
+    # held for 3 s and walked back at 0.5 m/s: the show was not flown as choreographed, and the
+    # verdict says so (the tracking against the trajectory), nothing else
+    assert not res.ok and len(res.verdict.reasons) == 1 and res.verdict.reasons[0].startswith("tracked worse")
     # hold reaches every drone at the next tick
     after = by_time(rec.recs, 6.0 + 2 * s.runner.options.dt_s)
     assert np.all(after.mode == HOLD)

@@ -29,9 +29,12 @@ def test_dropout_over_mavlink_makes_the_lp_hover_that_drone() -> None:
     lp = LPController(cfg, backend="highs")
     homes = np.array([[0.0, 0.0, 0.0], [0.0, 4.0, 0.0]])
     with virtual_fleet(2, homes_m=homes) as (vd, fleet):
-        fleet.arm()
-        fleet.takeoff(1.0)
-        assert wait_for(lambda: np.all(fleet.read_state(fleet.clock()).pose[:, 2] > 0.9), 5.0)
+        fleet.prepare_show()  # GUIDED_NOGPS, seen in the heartbeat
+        fleet.arm_for_show()
+        climb = np.array([[0.0, 0.0, 1.0, 0.0]] * 2)  # attitude mode: the climb rate takes it off
+        assert wait_for(lambda: (fleet.send(fleet.clock(), climb),
+                                 bool(np.all(fleet.read_state(fleet.clock()).pose[:, 2] > 0.9)))[1], 5.0)
+        fleet.send(fleet.clock(), np.zeros((2, 4)))
         t0 = fleet.clock()
         start = fleet.read_state(t0).pose[:, :3].copy()
         speed = 0.6  # both drones asked to fly east at 0.6 m/s

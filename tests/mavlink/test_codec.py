@@ -40,7 +40,7 @@ def test_tilt_fwd_golden_vector_roll_pitch_quaternion() -> None:
     # Written-out golden numbers: q = q_z(π/6) ⊗ q_y(−0.1).
     c_y, s_y, c_p, s_p = math.cos(math.pi / 12), math.sin(math.pi / 12), math.cos(-0.05), math.sin(-0.05)
     np.testing.assert_allclose(tgt.q_wxyz, [c_y * c_p, -s_y * s_p, c_y * s_p, s_y * c_p], atol=1e-12)
-    assert tgt.type_mask == 3 and tgt.thrust == 0.5
+    assert tgt.type_mask == 7 and tgt.thrust == 0.5
 
 
 @pytest.mark.parametrize("tilt, body_dir", [((0.1, 0.0), (1.0, 0.0)), ((0.0, 0.1), (0.0, 1.0)),
@@ -58,9 +58,35 @@ def test_thrust_vector_points_along_the_commanded_body_axis(tilt, body_dir) -> N
     assert thrust_enu[2] > 0.99
 
 
-def test_yaw_rate_is_negated_into_frd() -> None:
-    tgt = codec.encode_attitude_command([0.0, 0.0, 0.0, 0.3], 0.0, 1.0, 0.8)
-    np.testing.assert_allclose(tgt.body_rates_frd_radps, [0.0, 0.0, -0.3])
+def test_attitude_mask_is_seven_the_firmware_refuses_three() -> None:
+    """ArduCopter takes all three body rates or none: mask 3 (a yaw rate alone) is refused, 7 taken."""
+    assert codec.ATTITUDE_TYPE_MASK == 7
+    tgt = codec.encode_attitude_command([0.0, 0.1, 0.5, 0.3], YAW_ENU, 1.0, 0.8)
+    assert tgt.type_mask == 7
+    np.testing.assert_array_equal(tgt.body_rates_frd_radps, [0.0, 0.0, 0.0])
+    # golden: the second row of docs/mavlink.md's table (yaw target π/3; the yaw rate moves the target)
+    np.testing.assert_allclose(tgt.q_wxyz, [0.964719, -0.048276, -0.012936, 0.258496], atol=5e-7)
+    assert tgt.thrust == pytest.approx(0.75)
+    assert codec.attitude_target_acceptable(tgt.q_wxyz, 7) is None
+    assert codec.attitude_target_acceptable(tgt.q_wxyz, 3) == "body rates partly ignored (type_mask 3)"
+    assert codec.attitude_target_acceptable(tgt.q_wxyz, 0) is None
+    assert codec.attitude_target_acceptable(tgt.q_wxyz * 1.01, 7) == "quaternion not unit length"
+    assert codec.attitude_target_acceptable(tgt.q_wxyz, 7 | 64) == "thrust ignored"
+
+
+def test_yaw_target_integrates_the_yaw_rate_within_a_lead_bound() -> None:
+    # hand numbers: 0.3 rad/s for 0.025 s from a target equal to the yaw → +0.0075 rad
+    t = codec.advance_yaw_target(np.array([1.0]), np.array([1.0]), np.array([0.3]), 0.025)
+    assert t[0] == pytest.approx(1.0075, abs=1e-15)
+    # a NaN target starts at the present yaw; the lead is clipped to 30° (a vehicle that lags)
+    t = codec.advance_yaw_target(np.array([np.nan, 1.0]), np.array([0.5, 0.0]), np.array([0.0, 0.0]), 0.025)
+    np.testing.assert_allclose(t, [0.5, math.radians(30.0)], atol=1e-15)
+    # across ±π: wraps, stays the short way round
+    t = codec.advance_yaw_target(np.array([3.1]), np.array([3.1]), np.array([2.0]), 0.05)
+    assert t[0] == pytest.approx(3.2 - 2 * math.pi, abs=1e-12)
+    # the quaternion carries the target: yaw_NED = π/2 − ψ
+    tgt = codec.encode_attitude_command([0.0, 0.0, 0.0, 0.0], 0.2, 1.0, 0.8)
+    assert frames.euler_from_quat_wxyz(tgt.q_wxyz)[2] == pytest.approx(math.pi / 2 - 0.2, abs=1e-12)
 
 
 @pytest.mark.parametrize("vz, thrust", [(0.0, 0.5), (1.2, 1.0), (0.6, 0.75), (2.0, 1.0),
@@ -76,7 +102,7 @@ def test_decoded_tilt_fwd_accelerates_the_sim_along_plus_x_body() -> None:
     """Encode tilt_fwd > 0 at yaw ψ, decode as the virtual drone does, fly the simulator."""
     prof = load_profile("bebop2")
     tgt = codec.encode_attitude_command([0.15, 0.0, 0.0, 0.0], YAW_ENU, 1.0, 0.8)
-    ap = VirtualAutopilot(command_mode="attitude")
+    ap = VirtualAutopilot(command_mode="attitude", custom_mode=codec.ARDUCOPTER_MODE_GUIDED_NOGPS)
     ap.armed, ap.phase = True, "flying"
     assert ap.attitude_target(0.0, tgt.q_wxyz, float(tgt.body_rates_frd_radps[2]), tgt.thrust,
                               tgt.type_mask, YAW_ENU)
@@ -130,10 +156,13 @@ def test_attitude_round_trip(tilt_fwd, tilt_left, yaw, rate) -> None:
 @given(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4), st.floats(-0.79, 0.99), st.floats(-1.5, 1.5),
        st.floats(-math.pi, math.pi))
 def test_attitude_command_round_trip(tilt_fwd, tilt_left, vz, rate, yaw) -> None:
-    tgt = codec.encode_attitude_command([tilt_fwd, tilt_left, vz, rate], yaw, 1.0, 0.8)
+    target = float(codec.advance_yaw_target(np.array([yaw]), np.array([yaw]), np.array([rate]), 0.1)[0])
+    tgt = codec.encode_attitude_command([tilt_fwd, tilt_left, vz, rate], target, 1.0, 0.8)
     u = codec.decode_attitude_target(tgt.q_wxyz, tgt.body_rates_frd_radps[2], tgt.thrust,
-                                     tgt.type_mask, 1.0, 0.8, yaw)
-    np.testing.assert_allclose(u, [tilt_fwd, tilt_left, vz, rate], atol=1e-9)
+                                     tgt.type_mask, 1.0, 0.8, yaw, yaw_gain_per_s=10.0)
+    # tilt and climb exactly; the yaw rate as the vehicle tracks the target 0.1 s ahead (gain 10/s)
+    np.testing.assert_allclose(u[:3], [tilt_fwd, tilt_left, vz], atol=1e-9)
+    assert u[3] == pytest.approx(rate, abs=1e-9)
 
 
 def test_vision_position_golden_vector() -> None:

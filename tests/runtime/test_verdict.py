@@ -1,0 +1,56 @@
+"""The flight verdict: "flown" only when measured true (showctl.runtime.verdict)."""
+
+from __future__ import annotations
+
+from showctl.fleet.mavlink_failsafe import judge_arducopter
+from showctl.runtime.summary import RunSummary
+from showctl.runtime.verdict import flight_verdict
+
+
+def _summary(**kw) -> RunSummary:
+    s = RunSummary(drone_names=["a", "b"], min_separation_m=2.0, min_separation_limit_m=0.8,
+                   tracking_max_m=[0.1, 0.2], max_height_m=[1.5, 1.5], tracking_limit_m=0.3)
+    for k, v in kw.items():
+        setattr(s, k, v)
+    return s
+
+
+def test_a_clean_flight_is_flown() -> None:
+    v = flight_verdict(_summary(), landed=["a", "b"])
+    assert v.flown and v.text == "FLOWN"
+
+
+def test_drones_that_never_left_the_ground_fail_the_verdict() -> None:
+    v = flight_verdict(_summary(max_height_m=[0.01, 1.5]), landed=["a", "b"])
+    assert not v.flown and v.reasons == ("never left the ground: a",)
+
+
+def test_every_reason_is_named() -> None:
+    v = flight_verdict(_summary(tracking_max_m=[0.35, 0.1], min_separation_m=0.5, min_separation_pair=("a", "b")),
+                       landed=["a"], released=["b"], left_armed=["a"])
+    assert not v.flown
+    text = " | ".join(v.reasons)
+    assert "released to their autopilots mid-show: b" in text
+    assert "hard minimum separation broken: a and b 0.500 m apart (limit 0.8 m)" in text
+    assert "tracked worse than the bound 0.30 m: a 0.35 m" in text
+    assert "left armed: a" in text
+    assert "not on the ground at the end" not in text  # b was released, not missing
+
+
+def test_a_drone_still_in_the_air_is_not_flown() -> None:
+    v = flight_verdict(_summary(), landed=["a"])
+    assert v.reasons == ("not on the ground at the end: b",)
+
+
+def test_arducopter_preflight_judges_failsafes_and_flags_what_it_cannot_read() -> None:
+    ok = {"FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 5, "FS_OPTIONS": 16, "GUID_TIMEOUT": 3, "FENCE_ENABLE": 1,
+          "FENCE_ACTION": 2, "BATT_MONITOR": 4, "BATT_FS_LOW_ACT": 1, "BATT_FS_CRT_ACT": 7}
+    assert judge_arducopter("d1", "4.7.0-dev", ok) == []
+    bad = {**ok, "FS_GCS_ENABLE": 1, "FENCE_ACTION": 1, "GUID_TIMEOUT": 10, "BATT_FS_CRT_ACT": 2}
+    msgs = [f.message for f in judge_arducopter("d1", "4.7.0-dev", bad)]
+    assert len(msgs) == 4 and all(f.severity == "error" for f in judge_arducopter("d1", "4.7.0-dev", bad))
+    assert any("rtl" in m for m in msgs) and any("FENCE_ACTION = 1" in m for m in msgs)
+    assert any("GUID_TIMEOUT = 10 s" in m for m in msgs) and any("BATT_FS_CRT_ACT = 2 (RTL)" in m for m in msgs)
+    partial = {k: v for k, v in ok.items() if k != "GUID_TIMEOUT"}
+    (f,) = judge_arducopter("d1", "4.7.0-dev", partial)
+    assert f.severity == "error" and "not readable: GUID_TIMEOUT" in f.message and "could not run" in f.message
