@@ -87,7 +87,7 @@ def test_sigkilled_writer_loses_only_unflushed_ticks(tmp_path: Path, background:
     assert 0 <= lost < bound, f"lost {lost} ticks (last printed {last_printed}, last logged {log.tick[-1]})"
     # what was recovered is a gap-free prefix of the run
     np.testing.assert_array_equal(log.tick, np.arange(log.n_ticks))
-    # and it still reports
+    # and it still reports (the HTML page of a truncated log: tests/report/test_report_cli.py)
     from showctl.report import analyze
     from showctl.report.terminal import render_run
 
@@ -101,10 +101,6 @@ def test_sigkilled_writer_loses_only_unflushed_ticks(tmp_path: Path, background:
     out = io.StringIO()
     Console(file=out, width=100).print(render_run(a))
     assert "truncated" in out.getvalue()
-    if not background:
-        from showctl.report.html import render_html
-
-        assert "truncated" in render_html([a])
 
 
 def _complete_log(path: Path, n_ticks: int = 400) -> None:

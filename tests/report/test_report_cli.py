@@ -69,4 +69,4 @@ def test_truncated_log_still_reports(tmp_path: Path, known_log: Path) -> None:
     out = json.loads(res.output)
     assert out["log"]["truncated"] is True
     assert any("truncated" in n for n in out["notes"])
-    assert page.exists()
+    assert "truncated" in page.read_text(encoding="utf-8")  # the page says so too

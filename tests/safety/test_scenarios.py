@@ -1,7 +1,8 @@
 """Closed-loop safety scenarios held as regression tests (issue 9): bounds, no timings.
 
-Each scenario flies whole seconds of closed loop in the simulator (swap100: 100 drones for tens of
-seconds of show); all but swap8 are marked slow and run in the full test command only."""
+Each scenario flies whole seconds of closed loop in the simulator (swap8 47 s, swap100 213 s on
+shared cores); they are marked slow and run in the full test command only. The quick command
+keeps closed-loop safety in tests/runtime/test_closed_loop.py (head-on meetings)."""
 
 import numpy as np
 import pytest
@@ -51,8 +52,8 @@ def test_line_flies_along_itself_at_2mps():
     assert ours.peak_speed_mps < 3.0
 
 
-@pytest.mark.parametrize("n, radius_m, move_s", [(8, 6.0, 8.0), pytest.param(24, 6.0, 8.0, marks=pytest.mark.slow),
-                                                 pytest.param(100, 20.0, 16.0, marks=pytest.mark.slow)],
+@pytest.mark.slow
+@pytest.mark.parametrize("n, radius_m, move_s", [(8, 6.0, 8.0), (24, 6.0, 8.0), (100, 20.0, 16.0)],
                          ids=["swap8", "swap24", "swap100"])
 def test_default_controller_meets_the_swap_targets(n, radius_m, move_s):
     # The issue's targets: every drone arrives within 2× nominal and the closest pair keeps 0.95
