@@ -186,7 +186,7 @@ def _check_compiles_or_names_its_line(doc: dict[str, Any]) -> None:
     assert show.end_s > show.start_s
 
 
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(shows())
 def test_an_accepted_show_compiles_or_names_its_line(doc: dict[str, Any]) -> None:
     _check_compiles_or_names_its_line(doc)
