@@ -48,7 +48,7 @@ class DroneLink(BaseModel):
     """pymavlink connection string: ``udpout:HOST:PORT`` (showctl sends first; the vehicle or a
     router listens), ``udpin:HOST:PORT`` (showctl listens), ``tcp:HOST:PORT``."""
     system_id: int = Field(ge=1, le=255)
-    """The vehicle's MAVLink system id (SYSID_THISMAV / MAV_SYS_ID)."""
+    """The vehicle's MAVLink system id (ArduCopter MAV_SYSID, SYSID_THISMAV before 4.7; PX4 MAV_SYS_ID)."""
     component_id: int = Field(default=1, ge=1, le=255)
     """The autopilot's component id (1 = MAV_COMP_ID_AUTOPILOT1)."""
     command_mode: Literal["attitude", "velocity"]

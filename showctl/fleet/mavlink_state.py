@@ -48,15 +48,23 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 class ClockOffset:
     """Vehicle clock → show clock: ``show_s = vehicle_s + offset_s``.
 
-    ``offset_s`` is the smallest ``arrival_s − vehicle_s`` seen, so a mapped stamp is late by at
-    most the fastest delivery's latency and never after its own message's arrival.
+    ``offset_s`` is the smallest ``arrival_s − vehicle_s`` seen over the last one to two windows
+    of ``window_s`` (arrival time), so a mapped stamp is late by at most the fastest recent
+    delivery's latency and never after its own message's arrival. The window lets the offset
+    follow a vehicle clock that runs at another rate than the ground's: with an all-time minimum,
+    a simulator that fell behind real time and caught up (SITL on shared cores) left every later
+    pose 0.6 s "older" than it was, and the LP hovered a drone whose pose was fresh.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, window_s: float = 5.0) -> None:
+        self.window_s = float(window_s)
         self.offset_s = math.inf
         self.n_samples = 0
         self._last_vehicle_s = -math.inf
         self.resets = 0
+        self._cur_min = math.inf
+        self._prev_min = math.inf
+        self._cur_start_s = -math.inf
 
     @property
     def known(self) -> bool:
@@ -67,12 +75,18 @@ class ClockOffset:
         if vehicle_s < self._last_vehicle_s - 1.0:
             # The vehicle clock went back by more than a second: it rebooted. Start over (the
             # new offset is larger, so mapped stamps keep increasing in show time).
-            self.offset_s = math.inf
+            self._cur_min = self._prev_min = math.inf
+            self._cur_start_s = -math.inf
             self.resets += 1
             self._last_vehicle_s = vehicle_s
         else:
             self._last_vehicle_s = max(vehicle_s, self._last_vehicle_s)
-        self.offset_s = min(self.offset_s, arrival_s - vehicle_s)
+        if arrival_s - self._cur_start_s >= self.window_s:
+            self._prev_min = self._cur_min if math.isfinite(self._cur_start_s) else math.inf
+            self._cur_min = math.inf
+            self._cur_start_s = arrival_s
+        self._cur_min = min(self._cur_min, arrival_s - vehicle_s)
+        self.offset_s = min(self._cur_min, self._prev_min)
         self.n_samples += 1
 
     def to_show(self, vehicle_s: float, arrival_s: float) -> float:

@@ -382,7 +382,9 @@ class FlySession:
         lost = [names[i] for i in np.flatnonzero(runner.mode == int(DroneMode.LOST))]
         released = [names[i] for i in np.flatnonzero(runner.mode == int(DroneMode.RELEASED))]
         stopped = [names[i] for i in np.flatnonzero(runner.mode == int(DroneMode.STOPPED))]
-        landed = [names[i] for i in np.flatnonzero(on_ground & (runner.mode != int(DroneMode.LOST)))]
+        # a lost or released drone's landing is its autopilot's, not the show's
+        mine = (runner.mode != int(DroneMode.LOST)) & (runner.mode != int(DroneMode.RELEASED))
+        landed = [names[i] for i in np.flatnonzero(on_ground & mine)]
         left_armed: list[str] = []
         wait_disarmed = getattr(self.fleet, "wait_disarmed", None)
         if callable(wait_disarmed):  # "landed" means disarmed for a real vehicle

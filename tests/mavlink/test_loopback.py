@@ -31,6 +31,13 @@ def state(fleet):
     return fleet.read_state(fleet.clock())
 
 
+def climb_to(fleet, vd, height_m: float, timeout_s: float = 5.0) -> None:
+    """Stream a 1 m/s climb until every drone is above ``height_m`` (waited for, never timed)."""
+    climb = np.array([[0.0, 0.0, 1.0, 0.0]] * fleet.n_drones)
+    assert wait_for(lambda: (fleet.send(fleet.clock(), climb), bool(np.all(vd.truth()[:, 2] > height_m)))[1],
+                    timeout_s)
+
+
 def ready_to_fly(fleet) -> None:
     """The firmware's order: the guided mode of the fleet's command mode, seen in the heartbeat;
     then arming, seen in the heartbeat (the virtual drones refuse setpoints otherwise)."""
@@ -77,8 +84,8 @@ def test_tilt_fwd_at_a_yaw_moves_the_drone_along_its_nose() -> None:
     yaw = math.pi / 3
     with virtual_fleet(1, initial_yaw_rad=np.array([yaw])) as (vd, fleet):
         ready_to_fly(fleet)
-        stream(fleet, np.array([[0.0, 0.0, 1.0, 0.0]]), 0.6)  # the controller takes off
-        assert state(fleet).pose[0, 2] > 0.3
+        climb = np.array([[0.0, 0.0, 1.0, 0.0]])  # the controller takes off (waited for, not timed)
+        assert wait_for(lambda: (fleet.send(fleet.clock(), climb), state(fleet).pose[0, 2] > 0.3)[1], 5.0)
         assert state(fleet).pose[0, 3] == pytest.approx(yaw, abs=1e-3)
         stream(fleet, np.array([[0.12, 0.0, 0.0, 0.0]]), 0.6)
         v = state(fleet).velocity[0]
@@ -144,7 +151,7 @@ def test_heartbeat_timeout_marks_link_lost() -> None:
 def test_localization_dropout_freezes_the_pose_stamp_while_telemetry_flows() -> None:
     with virtual_fleet(2) as (vd, fleet):
         ready_to_fly(fleet)
-        stream(fleet, np.array([[0.0, 0.0, 1.0, 0.0]] * 2), 0.5)
+        climb_to(fleet, vd, 0.3)
         t_sim = vd.t_s
         vd.schedule_dropout(0, t_sim + 0.3, t_sim + 1.6)
         hover = np.zeros((2, 4))
@@ -187,13 +194,13 @@ def test_failsafe_preflight_and_emergency_stop() -> None:
         assert [r.action for r in reports] == ["land", "rtl"]
         assert [r.ok for r in reports] == [True, False]
         ready_to_fly(fleet)
-        stream(fleet, np.array([[0.0, 0.0, 1.0, 0.0]] * 2), 0.6)
-        assert np.all(vd.truth()[:, 2] > 0.3)
+        climb_to(fleet, vd, 0.3)
         results = fleet.emergency_stop([0])
         assert results == {"v00": codec.MAV_RESULT_ACCEPTED}
+        z1 = vd.truth()[1, 2]
         stream(fleet, np.array([[0.0, 0.0, 1.0, 0.0]] * 2), 0.5)  # drone 0 ignores it: motors off
-        truth = vd.truth()
-        assert truth[0, 2] == 0.0 and truth[1, 2] > 0.6
+        assert wait_for(lambda: vd.truth()[0, 2] == 0.0, 3.0)
+        assert vd.truth()[1, 2] > z1  # the other one kept climbing
         assert wait_for(lambda: state(fleet).on_ground[0], 2.0)
         # ArduCopter answers a refused arming with MAV_RESULT_FAILED
         assert fleet.command_long(0, codec.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)) == codec.MAV_RESULT_FAILED
@@ -222,7 +229,7 @@ def test_external_pose_is_forwarded_as_vision_and_owns_the_stamps() -> None:
 def test_emergency_stop_reaches_every_drone_even_with_a_silent_one() -> None:
     with virtual_fleet(3) as (vd, fleet):
         ready_to_fly(fleet)
-        stream(fleet, np.array([[0.0, 0.0, 1.0, 0.0]] * 3), 0.6)
+        climb_to(fleet, vd, 0.3)
         vd.silence(0)  # drone 0 still hears but no longer answers
         results = fleet.emergency_stop(timeout_s=0.6)
         assert results == {"v00": None, "v01": codec.MAV_RESULT_ACCEPTED,

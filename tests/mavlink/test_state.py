@@ -184,3 +184,20 @@ def test_predicted_yaw_for_the_command_quaternion() -> None:
     tr.on_message(att(BOOT_S + 1.0, yaw_enu=3.1, rate_enu=0.5), 1.0)
     assert tr.predicted_yaw_enu_rad(1.1) == pytest.approx(3.15 - 2 * math.pi, abs=1e-6)  # wrapped
     assert tr.predicted_yaw_enu_rad(5.0) == pytest.approx(3.2 - 2 * math.pi, abs=1e-6)  # capped 0.2 s
+
+
+def test_clock_offset_follows_a_vehicle_clock_that_caught_up_within_two_windows() -> None:
+    """A simulator clock that ran 0.6 s ahead of real time once: the old all-time minimum kept every
+    later stamp 0.6 s old (the LP hovered a drone whose pose was fresh, SITL on shared cores)."""
+    from showctl.fleet.mavlink_state import ClockOffset
+
+    c = ClockOffset(window_s=5.0)
+    for k in range(50):                       # 20 ms latency: offset 90.02
+        c.observe(10.0 + 0.1 * k, 100.02 + 0.1 * k)
+    assert c.offset_s == pytest.approx(90.02)
+    c.observe(15.0, 105.02 - 0.6)             # one message 0.6 s "early" by the ground's clock
+    assert c.offset_s == pytest.approx(89.42)
+    for k in range(51, 200):                  # 15 s of steady 20 ms latency again
+        c.observe(10.0 + 0.1 * k, 100.02 + 0.1 * k)
+    assert c.offset_s == pytest.approx(90.02)  # forgotten within two windows
+    assert c.to_show(29.9, 119.92) == pytest.approx(119.92)

@@ -102,7 +102,10 @@ class VehicleWatch:
     def set_mode(self, custom_mode: int) -> None:
         self.conn.mav.command_long_send(self.sysid, 1, 176, 0, 1, custom_mode, 0, 0, 0, 0, 0)
 
-    def request_streams(self) -> None:
+    def request_streams(self, timeout_s: float = 10.0) -> None:
+        """Ask for the landed state and the position on this link (a UDP link answers only once
+        the vehicle has sent on it, so the first heartbeat is waited for)."""
+        assert self.wait(lambda w: w.armed is not None, timeout_s), "no heartbeat on the second link"
         for msg_id, hz in ((245, 5.0), (32, 5.0)):
             self.conn.mav.command_long_send(self.sysid, 1, 511, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
 

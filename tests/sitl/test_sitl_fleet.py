@@ -41,11 +41,30 @@ sequence:
 """
 
 
+SHOWCTL = [sys.executable, "-c", "from showctl.cli import main; main()"]
+
+
+def _fly_cmd(show: Path, fleet: Path, log: Path) -> list[str]:
+    return [*SHOWCTL, "fly", str(show), "--fleet", str(fleet), "--no-dashboard", "--countdown", "3", "--log", str(log)]
+
+
 def _fly(show: Path, fleet: Path, log: Path, timeout_s: float = 240.0) -> subprocess.CompletedProcess:
     env = {**os.environ, "COLUMNS": "200"}
-    return subprocess.run([sys.executable, "-c", "from showctl.cli import main; main()", "fly", str(show), "--fleet", str(fleet),
-                           "--no-dashboard", "--countdown", "3", "--log", str(log)],
-                          capture_output=True, text=True, timeout=timeout_s, env=env)
+    return subprocess.run(_fly_cmd(show, fleet, log), capture_output=True, text=True, timeout=timeout_s, env=env)
+
+
+def _watch_all(sitl_five, idx, pred, timeout_s: float) -> list[VehicleWatch]:
+    """Each vehicle's own state over its second link; asserts ``pred`` holds for every one in time."""
+    watches = [VehicleWatch(sitl_five.instances[i].aux_connection, sitl_five.instances[i].system_id) for i in idx]
+    try:
+        for w in watches:
+            w.request_streams()
+        for i, w in zip(idx, watches):
+            assert w.wait(pred, timeout_s), f"{sitl_five.names[i]}: mode {w.mode} armed {w.armed} landed {w.landed_state}"
+    finally:
+        for w in watches:
+            w.close()
+    return watches
 
 
 def _one_drone(sitl_five, k: int, tmp_path: Path, mode: str) -> tuple[Path, Path, str]:
@@ -82,8 +101,6 @@ def test_one_vehicle_velocity_mode_takes_off_flies_lands_and_disarms(sitl_five, 
     assert ("FLOWN" in out) and ((res.returncode == 0) == ("NOT FLOWN" not in out)), out[-3000:]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14, open: in GUIDED_NOGPS the LP's pose is never fresh "
-                   "(localized 0/1) and the vehicle stays on the ground; fly says NOT FLOWN and exits 1")
 def test_one_vehicle_attitude_mode_guided_nogps_takes_off_and_disarms(sitl_five, tmp_path) -> None:
     show, fleet, aux = _one_drone(sitl_five, 1, tmp_path, "attitude")
     log = tmp_path / "a.mcap"
@@ -101,3 +118,86 @@ def test_one_vehicle_attitude_mode_guided_nogps_takes_off_and_disarms(sitl_five,
         watch.close()
     # the verdict is honest either way: exit 0 only with FLOWN printed
     assert (res.returncode == 0) == ("NOT FLOWN" not in out), out[-3000:]
+
+
+def _five_fleet(sitl_five, tmp_path: Path) -> Path:
+    fleet = tmp_path / "FLEET.yaml"
+    fleet.write_text(yaml.safe_dump(sitl_five.fleet_dict(command_mode="velocity", profile="sitl-copter")))
+    return fleet
+
+
+def test_five_vehicles_at_five_homes_fly_intro_5_in_one_show_frame(sitl_five, tmp_path) -> None:
+    """Five GPS vehicles, five EKF origins, one show frame (+y at 30°): all take off, keep the hard
+    minimum separation, land and disarm; the report shows their tracking and closest pair."""
+    from tests.sitl.conftest import INTRO
+
+    log = tmp_path / "intro.mcap"
+    res = _fly(INTRO, _five_fleet(sitl_five, tmp_path), log, timeout_s=300)
+    out = res.stdout + res.stderr
+    assert "preflight passed" in out and "landed 5/5" in out, out[-4000:]
+    assert out.count("autopilot take-off") == 5 and out.count("LAND mode") == 5, out[-4000:]
+    flight = read_log(log)
+    z = flight.arrays["est_pose"][:, :, 2]
+    assert np.all(z.max(axis=0) > 1.5), z.max(axis=0)  # every drone flew the show's heights
+    assert float(np.nanmin(flight.arrays["nearest_m"])) >= 0.8
+    _watch_all(sitl_five, range(5), lambda w: w.armed is False, 20.0)
+    assert ("FLOWN" in out) and ((res.returncode == 0) == ("NOT FLOWN" not in out)), out[-3000:]
+    rep = subprocess.run([*SHOWCTL, "report", str(log), "--json"], capture_output=True, text=True, timeout=120)
+    assert rep.returncode in (0, 1), rep.stderr
+    import json
+
+    data = json.loads(rep.stdout)
+    text = json.dumps(data)
+    assert all(n in text for n in sitl_five.names) and "tracking" in text and "separation" in text
+
+
+def test_a_vehicle_switched_to_loiter_is_released_and_the_others_finish(sitl_five, tmp_path) -> None:
+    """A pilot takes eva (LOITER) 20 s into the show: no longer commanded, an event, the others
+    fly on and land; the verdict names it and the exit code is 1."""
+    from tests.sitl.conftest import INTRO
+
+    log = tmp_path / "loiter.mcap"
+    env = {**os.environ, "COLUMNS": "200"}
+    eva = sitl_five.names.index("eva")
+    watch = VehicleWatch(sitl_five.instances[eva].aux_connection, sitl_five.instances[eva].system_id)
+    try:
+        watch.request_streams()
+        proc = subprocess.Popen(_fly_cmd(INTRO, _five_fleet(sitl_five, tmp_path), log), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, env=env)
+        # the pilot's switch once eva is flying the show (its own link says so)
+        if not watch.wait(lambda w: w.armed and w.z_up_m > 1.2, 150.0):
+            proc.kill()
+            pytest.fail(f"eva never flew (mode {watch.mode}, z {watch.z_up_m}):\n{proc.communicate()[0][-4000:]}")
+        watch.pump(5.0)
+        watch.set_mode(codec.ARDUCOPTER_MODE_LOITER)
+        assert watch.wait(lambda w: w.mode == codec.ARDUCOPTER_MODE_LOITER, 5.0)
+        out, _ = proc.communicate(timeout=200)
+        assert "eva: left GUIDED (4) for LOITER (5)" in out and "eva: released from the show" in out, out[-4000:]
+        assert proc.returncode == 1 and "NOT FLOWN" in out and "released to their autopilots mid-show: eva" in out, out[-3000:]
+        assert "landed 4/5" in out, out[-3000:]
+        others = [i for i in range(5) if i != eva]
+        _watch_all(sitl_five, others, lambda w: w.armed is False, 20.0)
+        watch.set_mode(codec.ARDUCOPTER_MODE_LAND)  # the pilot lands it
+        assert watch.wait(lambda w: w.armed is False, 40.0), f"eva mode {watch.mode} armed {watch.armed}"
+    finally:
+        watch.close()
+
+
+def test_killed_showctl_leaves_the_landing_to_the_firmware_failsafe(sitl_five, tmp_path) -> None:
+    """showctl killed mid-show: with FS_GCS_ENABLE 5 each vehicle's own GCS failsafe lands it in
+    place and disarms (read from the vehicle after)."""
+    show, fleet, aux = _one_drone(sitl_five, 2, tmp_path, "velocity")
+    log = tmp_path / "kill.mcap"
+    env = {**os.environ, "COLUMNS": "200"}
+    watch = VehicleWatch(aux, sitl_five.instances[2].system_id)
+    try:
+        watch.request_streams()
+        proc = subprocess.Popen(_fly_cmd(show, fleet, log), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        assert watch.wait(lambda w: w.armed and w.z_up_m > 1.0, 150.0), "never flew"
+        proc.kill()  # SIGKILL, by its own pid: no landing from showctl
+        proc.wait(timeout=10)
+        assert watch.wait(lambda w: w.mode == codec.ARDUCOPTER_MODE_LAND, 15.0), f"mode {watch.mode}"
+        assert watch.wait(lambda w: w.armed is False, 45.0), f"mode {watch.mode} armed {watch.armed}"
+        assert watch.z_up_m < 0.3
+    finally:
+        watch.close()
