@@ -11,6 +11,7 @@ import sys
 
 import typer
 from rich.console import Console
+from rich.text import Text
 
 from showctl.errors import ShowctlError
 
@@ -30,7 +31,8 @@ err_console = Console(stderr=True)
 
 def fail(exc: ShowctlError) -> typer.Exit:
     """Print a typed error the way a crew should see it and return the Exit to raise."""
-    err_console.print(f"[bold red]error:[/] {exc.__class__.__name__}: {exc}", highlight=False)
+    # the message is shown as written: a name with "[/]" in it is not rich markup
+    err_console.print(Text.assemble(("error:", "bold red"), f" {exc.__class__.__name__}: {exc}"), highlight=False)
     return typer.Exit(exc.exit_code)
 
 

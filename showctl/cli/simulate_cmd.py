@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.text import Text
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from showctl.cli import app, fail
@@ -56,8 +57,10 @@ def simulate(
 ) -> None:
     """Rehearse SHOW on simulated drones (one LP controller per drone) and print a summary.
 
-    Exit code 1 when a hard limit was broken (minimum separation or the outer fence; the
-    controller's inflated d_safe is its aim, not a limit), 2 for bad input.
+    Exit code 0 only for a show that was flown (showctl/runtime/verdict.py: every drone took off,
+    held the hard limits — minimum separation and the outer fence; d_safe is the controller's aim,
+    not a limit —, tracked within the stage's tracking_bound and landed); 1 otherwise, with the
+    reasons; 2 for bad input.
     """
     from showctl.choreo import load_show
     from showctl.runtime.simulation import SimulationConfig, simulate_show
@@ -87,14 +90,24 @@ def simulate(
     except ShowctlError as exc:
         raise fail(exc) from None
     s = res.summary
+    from showctl.runtime.verdict import flight_verdict
+
+    names = list(s.drone_names)
+    cut = end is not None and end < show.end_s  # a rehearsal cut short: landing not judged
+    verdict = flight_verdict(s, landed=None if cut else (names if s.landed == len(names) else []))
+    if not cut and s.landed != len(names):
+        verdict = type(verdict)(False, tuple(r for r in verdict.reasons if not r.startswith("not on the ground"))
+                                + (f"{len(names) - s.landed} of {len(names)} drones not on the ground at the end",))
     if as_json:
         out = s.as_dict()
+        out["verdict"] = verdict.as_dict()
         out["log"] = None if res.log_path is None else str(res.log_path)
         out["events"] = [e.to_json_dict() for e in res.events[:200]]
         print(json.dumps(out, indent=2))
     else:
         console.print(summary_renderable(s, title=f"simulate {show.name} — faults {faults}, seed {seed}"))
+        console.print(Text(verdict.text, style="bold green" if verdict.flown else "bold red"), soft_wrap=True)
         if res.log_path is not None:
-            console.print(f"flight log: {res.log_path}")
-    if not s.hard_limits_ok:
+            console.print(f"flight log: {res.log_path}", highlight=False, markup=False)
+    if not verdict.flown:
         raise typer.Exit(1)

@@ -112,7 +112,8 @@ class PlatformProfile(BaseModel):
     """M of eq. 14, sufficiently larger than the maximum velocity. Paper, Sec. IV-D."""
 
     velocity_mode_max_accel_mps2: float = Field(default=2.5, gt=0)
-    """For ``command_mode: velocity``: the per-axis bound |v − v_e| ≤ a·Δt. Chosen."""
+    """For ``command_mode: velocity``: the bound ‖v − v_ref‖ ≤ a·Δt on the horizontal norm (the
+    vertical change bounded on its own). Chosen."""
 
     @model_validator(mode="after")
     def _check_gains(self) -> PlatformProfile:
@@ -167,9 +168,10 @@ def _sitl_copter() -> PlatformProfile:
 
     Limits from its defaults (ArduCopter 4.7: WPNAV_SPEED_UP 250 cm/s, WPNAV_SPEED_DN 150 cm/s,
     WPNAV_ACCEL 250 cm/s², ANGLE_MAX 30°), planned within with room for its position controller:
-    the show plans 3 m/s and 2 m/s² horizontally, 1.5 / 1.0 m/s vertically. Response measured on
-    SITL (docs/mavlink.md): velocity steps reach 63 % in about 0.45 s, so the lag distance uses an
-    attitude lag of 0.3 s and a command latency of 0.1 s (the UDP link and the 40 Hz tick)."""
+    the show plans 3 m/s and 2 m/s² horizontally, 1.5 / 1.0 m/s vertically. The response fields
+    (attitude lag 0.3 s, vertical lag 0.4 s, command latency 0.1 s for the UDP link and the 40 Hz
+    tick) are chosen, not yet identified on SITL; flown with them on SITL, intro_5 tracked
+    0.09–0.11 m RMS (docs/mavlink.md)."""
     return PlatformProfile(
         name="sitl-copter",
         command_mode="velocity",

@@ -7,7 +7,13 @@ relative speed v can be up to v·Δt/2 closer than the closer of the two samples
 
 Verdict: **clear** when the minimum pairwise distance is at least ``stage.min_separation_m``, no
 drone is outside the outer fence, and the run itself logged no hard violation event; else
-**violated**; **no data** for a log without ticks.
+**violated**; **no data** for a log without ticks; **incomplete** when nothing was violated in what
+the log holds but part of it is missing (cut or damaged): a failing verdict, since the missing
+ticks were not judged.
+
+Beside it, **flown** (``showctl/runtime/verdict.py``, the verdict fly and simulate print): every
+drone left the ground, tracked within the stage's tracking bound, held the hard limits, and ended
+landed, none lost or released.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from showctl.records import Active, DroneMode, Event, EventKind, LPStatus
 VERDICT_CLEAR = "clear"
 VERDICT_VIOLATED = "violated"
 VERDICT_NO_DATA = "no data"
+VERDICT_INCOMPLETE = "incomplete"
 
 DEFAULT_DEADLINE_S = 0.025
 """One control period at 40 Hz (the paper's rate, Sec. V-E: an LP must solve in < 25 ms)."""
@@ -220,6 +227,8 @@ class RunAnalysis:
     inner_box_m: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     music_bpm: float | None = None
     _music: Any = field(repr=False, default=None)
+    flown: bool = False
+    flown_reasons: list[str] = field(default_factory=list)
 
     @property
     def n_drones(self) -> int:
@@ -261,6 +270,8 @@ class RunAnalysis:
                     "position_source": self.position_source},
             "verdict": self.verdict,
             "verdict_reasons": list(self.verdict_reasons),
+            "flown": self.flown,
+            "flown_reasons": list(self.flown_reasons),
             "notes": list(self.notes),
             "limits": {"min_separation_m": self.min_separation_m, "d_safe_m": self.d_safe_m,
                        "deadline_s": sol.deadline_s},
@@ -620,10 +631,17 @@ def analyze(log: FlightLog) -> RunAnalysis:
             notes.append(f"positions judged: {source} (no ground truth for some or all drones)")
         if log.n_drones < 2:
             notes.append("fewer than two drones: no separation to judge")
-    if log.truncated:
+    missing = list(getattr(log, "missing_s", []) or [])
+    if log.truncated or missing:
         last = when(float(t_s[-1])) if t_s.size else "its start"
-        notes.append(f"the log is truncated after {last} ({log.truncation_reason}); "
-                     "the verdict covers the recorded part only")
+        gaps = "; ".join(f"{a:.2f}–{b:.2f} s" for a, b in missing[:5])
+        notes.append(f"the log is truncated or damaged (it ends {last}{'; ticks lost ' + gaps if gaps else ''}; "
+                     f"{log.truncation_reason}); the verdict covers the recorded part only")
+        if verdict == VERDICT_CLEAR:
+            verdict = VERDICT_INCOMPLETE
+            reasons.append("nothing was violated in what the log holds, but part of the flight is missing"
+                           + (f" ({gaps})" if gaps else f" (after {last})"))
+    flown, flown_reasons = _flown(log, pos, trk, sep, fen, stage, mode)
     if log.n_skipped:
         notes.append(f"{log.n_skipped} malformed message(s) skipped, first: {log.skip_reason}")
     if log.info.get("show_hash") and log.info["show_hash"] != show.content_hash():
@@ -642,13 +660,46 @@ def analyze(log: FlightLog) -> RunAnalysis:
         events=events, safety_events=safety, t_s=t_s, positions_m=pos, desired_m=desired,
         localized=np.asarray(log.arrays["localized"], dtype=bool),
         fence_box_m=(tuple(g.min_m), tuple(g.max_m)), inner_box_m=(tuple(inner.min_m), tuple(inner.max_m)),
-        music_bpm=None if music is None else music.bpm, _music=music,
+        music_bpm=None if music is None else music.bpm, _music=music, flown=flown, flown_reasons=flown_reasons,
     )
+
+
+def _flown(log, pos, trk, sep, fen, stage, mode) -> tuple[bool, list[str]]:
+    """The fly/simulate verdict from a log (see :mod:`showctl.runtime.verdict`)."""
+    from showctl.runtime.summary import RunSummary
+    from showctl.runtime.verdict import flight_verdict
+
+    names = list(log.drone_names)
+    if log.n_ticks == 0:
+        return False, ["the log holds no ticks"]
+    z = pos[..., 2] - stage.ground_z_m
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        height = np.nanmax(np.where(np.isfinite(z), z, -np.inf), axis=0)
+    last = np.asarray(mode)[-1]
+    lost = [n for n, m in zip(names, last) if m == int(DroneMode.LOST)]
+    released = [n for n, m in zip(names, last) if m == int(DroneMode.RELEASED)]
+    stopped = [n for n, m in zip(names, last) if m == int(DroneMode.STOPPED)]
+    down = np.isin(last, [int(DroneMode.LANDED), int(DroneMode.GROUND)]) & (pos[-1, :, 2] - stage.ground_z_m < 0.3)
+    pair = sep.drones if len(sep.drones) == 2 else None
+    s = RunSummary(drone_names=names, min_separation_m=float(sep.min_m) if math.isfinite(sep.min_m) else float("inf"),
+                   min_separation_pair=None if pair is None else (names[pair[0]], names[pair[1]]),
+                   min_separation_limit_m=stage.min_separation_m,
+                   fence_excursion_m=max(0.0, -float(fen.min_m)) if math.isfinite(fen.min_m) else 0.0,
+                   fence_excursion_drone=names[fen.drone] if math.isfinite(fen.min_m) and fen.min_m < 0 else None,
+                   tracking_max_m=np.nan_to_num(np.asarray(trk.max_m, dtype=float)).tolist(),
+                   max_height_m=np.where(np.isfinite(height), height, np.nan).tolist(),
+                   tracking_limit_m=stage.tracking_limit_m)
+    v = flight_verdict(s, [n for n, d in zip(names, down) if d], lost, released, (), stopped)
+    reasons = list(v.reasons)
+    if log.truncated or getattr(log, "missing_s", None):
+        reasons.append("the log is incomplete: the missing part was not judged")
+    return not reasons, reasons
 
 
 __all__ = [
     "ACTIVE_FLAGS", "ActivityResult", "FenceResult", "Interval", "LocalizationResult", "RunAnalysis",
-    "SeparationResult", "SolveTimeResult", "TrackingResult", "VERDICT_CLEAR", "VERDICT_NO_DATA",
+    "SeparationResult", "SolveTimeResult", "TrackingResult", "VERDICT_CLEAR", "VERDICT_INCOMPLETE", "VERDICT_NO_DATA",
     "VERDICT_VIOLATED", "analyze", "constraint_activity", "deadline_from_config", "fence",
     "judged_positions", "localization", "min_pairwise_distance", "runs", "separation", "solve_times",
     "tracking",

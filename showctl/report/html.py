@@ -73,11 +73,12 @@ def _table(head: Sequence[str], rows: Sequence[Sequence[str]], num_cols: Sequenc
 
 def _verdict(r: RunAnalysis) -> str:
     cls = {VERDICT_CLEAR: "clear", VERDICT_NO_DATA: "nodata"}.get(r.verdict, "violated")
-    head = {VERDICT_CLEAR: "CLEAR", VERDICT_NO_DATA: "NO DATA"}.get(r.verdict, "VIOLATED")
+    head = {VERDICT_CLEAR: "CLEAR", VERDICT_NO_DATA: "NO DATA", "incomplete": "INCOMPLETE"}.get(r.verdict, "VIOLATED")
     body = (f"minimum separation {_f(r.separation.min_m)} m ≥ {r.min_separation_m:g} m and no drone outside the "
             f"outer fence (closest {_f(r.fence.min_m)} m inside)") if r.is_clear else \
         "<br>".join(escape(x) for x in r.verdict_reasons)
-    return f'<div class="verdict {cls}"><b>{head}</b> — {body}</div>'
+    flown = "FLOWN" if r.flown else "NOT FLOWN: " + "; ".join(escape(x) for x in r.flown_reasons)
+    return f'<div class="verdict {cls}"><b>{head}</b> — {body}<br><b>{flown}</b></div>'
 
 
 def _cards(r: RunAnalysis) -> str:

@@ -10,7 +10,7 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-from showctl.report.analysis import VERDICT_CLEAR, VERDICT_NO_DATA, RunAnalysis
+from showctl.report.analysis import VERDICT_CLEAR, VERDICT_INCOMPLETE, VERDICT_NO_DATA, RunAnalysis
 from showctl.report.compare import Comparison
 
 MAX_EVENTS = 20
@@ -30,9 +30,15 @@ def verdict_panel(r: RunAnalysis) -> Panel:
         style = "green"
     elif r.verdict == VERDICT_NO_DATA:
         text, style = Text.assemble(("NO DATA", "bold yellow"), "  the log holds no ticks"), "yellow"
+    elif r.verdict == VERDICT_INCOMPLETE:
+        text = Text.assemble(("INCOMPLETE", "bold red"), "\n" + "\n".join(f"• {x}" for x in r.verdict_reasons))
+        style = "red"
     else:
         text = Text.assemble(("VIOLATED", "bold red"), "\n" + "\n".join(f"• {x}" for x in r.verdict_reasons))
         style = "red"
+    text.append("\n")
+    text.append("FLOWN" if r.flown else "NOT FLOWN: " + "; ".join(r.flown_reasons),
+                style="bold green" if r.flown else "bold red")
     for note in r.notes:
         text.append(f"\nnote: {note}", style="yellow")
     title = f"{r.show_name} · {r.n_drones} drones · {r.n_ticks} ticks · {r.path}"

@@ -172,6 +172,7 @@ class ShowRunner:
         self._poll_events = getattr(fleet, "poll_events", None)
         self._hand_over = getattr(fleet, "hand_over_landing", None)
         self._taking_off = getattr(fleet, "taking_off", None)
+        self._peer_faulted: set[int] = set()
         """A real fleet's hooks: vehicles that left showctl's guided mode, the autopilots' own
         events, the landing's hand-over to the autopilot (LAND mode); the simulator has none."""
         self._command_reference = (fleet.command_mode == "velocity"
@@ -380,6 +381,7 @@ class ShowRunner:
                 command[control], lp_v[control], status[control] = res.command, res.velocity, res.status
                 active[control], objective[control], max_slack[control] = res.active, res.objective, res.max_slack
                 n_rows[control], solve_s[control] = res.n_constraints, res.solve_time_s
+                self._peer_fault_events(t, getattr(res, "peer_faults", None))
                 fell = _IS_FALLBACK[res.status]
                 if fell.any():
                     idx = np.flatnonzero(control)
@@ -462,6 +464,19 @@ class ShowRunner:
         landed = int(np.sum(state.on_ground))
         self.summary = self._summary.finish(time.perf_counter() - wall0, landed, len(self.events))
         self.summary.tracking_limit_m = stage.tracking_limit_m
+
+    def _peer_fault_events(self, t_s: float, faults) -> None:
+        """A peer whose shared data is not finite is a localization fault of that peer: one event
+        when it starts (not every tick), again after it cleared."""
+        now: set[int] = set()
+        if faults is not None and faults.n:
+            for pid, reason in zip(faults.ids.tolist(), faults.reasons):
+                pid = int(pid)
+                now.add(pid)
+                if pid not in self._peer_faulted and 0 <= pid < self.show.n_drones:
+                    self._event(t_s, EventKind.LOCALIZATION_LOST, (pid,),
+                                f"{self.show.drone_names[pid]}: {reason}")
+        self._peer_faulted = now
 
     def _autopilots(self, t_s: float) -> None:
         """A real fleet's news: its autopilots' events, and vehicles released from showctl (they

@@ -69,4 +69,7 @@ def test_truncated_log_still_reports(tmp_path: Path, known_log: Path) -> None:
     out = json.loads(res.output)
     assert out["log"]["truncated"] is True
     assert any("truncated" in n for n in out["notes"])
+    # nothing violated in what was read, but the cut part was never judged: a failing verdict
+    assert out["verdict"] == "incomplete" and out["flown"] is False
+    assert runner.invoke(app, ["report", str(cut), "--strict"]).exit_code == 1
     assert "truncated" in page.read_text(encoding="utf-8")  # the page says so too

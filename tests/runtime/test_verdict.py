@@ -54,3 +54,14 @@ def test_arducopter_preflight_judges_failsafes_and_flags_what_it_cannot_read() -
     partial = {k: v for k, v in ok.items() if k != "GUID_TIMEOUT"}
     (f,) = judge_arducopter("d1", "4.7.0-dev", partial)
     assert f.severity == "error" and "not readable: GUID_TIMEOUT" in f.message and "could not run" in f.message
+
+
+def test_an_error_message_with_markup_is_shown_as_written() -> None:
+    """A user's string in an error ("[/]" in a path or name) is printed as written, exit 2, no
+    rich.errors.MarkupError (issue 20 item 8)."""
+    from typer.testing import CliRunner
+
+    from showctl.cli import app
+
+    r = CliRunner().invoke(app, ["compile", "/nonexistent/[bold]x[/].yaml"])
+    assert r.exit_code == 2 and "[bold]x[/].yaml" in r.output, r.output

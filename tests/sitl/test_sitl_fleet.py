@@ -151,11 +151,34 @@ def test_five_vehicles_at_five_homes_fly_intro_5_in_one_show_frame(sitl_five, tm
     assert all(n in text for n in sitl_five.names) and "tracking" in text and "separation" in text
 
 
-def test_a_vehicle_switched_to_loiter_is_released_and_the_others_finish(sitl_five, tmp_path) -> None:
-    """A pilot takes eva (LOITER) 20 s into the show: no longer commanded, an event, the others
-    fly on and land; the verdict names it and the exit code is 1."""
-    from tests.sitl.conftest import INTRO
+FIVE_SHORT = """
+show: five_short
+stage:
+  geofence: {min: [-6, -5, 0], max: [6, 5, 4], margin: 0.5}
+  min_separation: 0.8
+  inflation: 0.3
+  a_max: 1.0
+fleet:
+  platform: sitl-copter
+  names: [ana, ben, cleo, dan, eva]
+  home: {line: {start: [-4, -3, 0], end: [4, -3, 0]}}
+  heading: 90
+formations:
+  forward: {line: {start: [-4, -1, 1.6], end: [4, -1, 1.6]}}
+sequence:
+  - takeoff: {height: 1.6, duration: 4s}
+  - goto: {formation: forward, duration: 5s}
+  - hold: 3s
+  - goto: {formation: home, duration: 5s}
+  - land: {duration: 4s}
+"""
 
+
+def test_a_vehicle_switched_to_loiter_is_released_and_the_others_finish(sitl_five, tmp_path) -> None:
+    """A pilot takes eva (LOITER) once it flies: no longer commanded, an event, the others fly on
+    and land; the verdict names it and the exit code is 1."""
+    INTRO = tmp_path / "five_short.yaml"
+    INTRO.write_text(FIVE_SHORT)
     log = tmp_path / "loiter.mcap"
     env = {**os.environ, "COLUMNS": "200"}
     eva = sitl_five.names.index("eva")
@@ -168,7 +191,7 @@ def test_a_vehicle_switched_to_loiter_is_released_and_the_others_finish(sitl_fiv
         if not watch.wait(lambda w: w.armed and w.z_up_m > 1.2, 150.0):
             proc.kill()
             pytest.fail(f"eva never flew (mode {watch.mode}, z {watch.z_up_m}):\n{proc.communicate()[0][-4000:]}")
-        watch.pump(5.0)
+        watch.pump(1.0)
         watch.set_mode(codec.ARDUCOPTER_MODE_LOITER)
         assert watch.wait(lambda w: w.mode == codec.ARDUCOPTER_MODE_LOITER, 5.0)
         out, _ = proc.communicate(timeout=200)
