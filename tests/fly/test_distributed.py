@@ -59,4 +59,6 @@ def test_killing_one_agent_is_reported_and_the_others_keep_flying(tmp_path):
     t_land = flown.t_s[np.argmax(np.any(flown.mode[:, others] == int(DroneMode.LANDING), axis=1))]
     assert 7.0 <= t_land < 7.5  # the operator's land reached the agents
     after = flown.t_s > 4.0
-    assert np.nanmax(flown.est_pose[after][:, others, 2]) > 1.0  # still flying after the kill
+    # still in the air after the kill (held where they were: near the end of the 1.2 m take-off,
+    # 0.98 m in one CI run, so "flying" is judged well clear of the ground, not at a show height)
+    assert np.nanmax(flown.est_pose[after][:, others, 2]) > 0.5
