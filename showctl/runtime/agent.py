@@ -30,7 +30,7 @@ from showctl.compiled import CompiledShow
 from showctl.errors import ConfigError, ShowctlError
 from showctl.records import DroneMode, EventKind
 from showctl.runtime.fly import FlyOptions, FlySession, OperatorAction, show_clock, sub_show, virtual_fleet
-from showctl.runtime.zenoh_bus import (SYNC_KEY, ZenohBus, control_key, open_session, show_prefix, telemetry_key)
+from showctl.runtime.zenoh_bus import (DOWN_STATUS, SYNC_KEY, ZenohBus, control_key, open_session, show_prefix, telemetry_key)
 
 
 class _AgentBus:
@@ -69,6 +69,17 @@ def agent_bus(session, prefix: str, drone_names, own: int, **options) -> _AgentB
     are the ZenohBus's (peer_max_speed_mps, silent_after_s, margin_cap_m, status)."""
     bus = ZenohBus(session, prefix, drone_names, own, **options)
     return _AgentBus(bus, bus.peer_max_speed_mps, bus.silent_after_s)
+
+
+def shared_status(runner) -> str:
+    """The status this agent's drone shares: its DroneMode's name, or :data:`DOWN_STATUS` once it
+    is on the ground with its show over (handed over to land or stopped, and touching down)."""
+    mode = DroneMode(int(runner.mode[0]))
+    st = runner.last_state
+    on_ground = st is not None and bool(np.asarray(st.on_ground)[0])
+    if mode in (DroneMode.LANDED, DroneMode.STOPPED) and on_ground:
+        return DOWN_STATUS
+    return mode.name
 
 
 class AgentRefused(ShowctlError):
@@ -207,7 +218,7 @@ def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, 
     holder: dict = {}
     bus = agent_bus(session, prefix, show.drone_names, me, peer_max_speed_mps=show.profile.max_horizontal_speed_mps,
                     silent_after_s=cfg.silent_after_s,
-                    status=lambda: DroneMode(int(holder["s"].runner.mode[0])).name if "s" in holder else "READY")
+                    status=lambda: shared_status(holder["s"].runner) if "s" in holder else "READY")
     tel_pub = session.declare_publisher(telemetry_key(prefix, name))
 
     # READY: share the pose at home until the start
@@ -271,6 +282,14 @@ def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, 
     log(f"{name}: show time 0 at conductor wall {ctl.start_wall_s:.3f}")
     try:
         result = session_.run()
+        # the last word to the peers: the run ends on the tick its drone touched down, whose
+        # state went out as LANDED; DOWN tells them it will not move again (no growing margin
+        # once this agent has exited)
+        st = session_.runner.last_state
+        if result.landed and st is not None and np.isfinite(st.pose[0, :3]).all():
+            for _ in range(3):
+                bus.bus.put_last_word(st.pose[0, :3], DOWN_STATUS)
+                time.sleep(0.02)
     finally:
         for sig, old in olds:
             signal.signal(sig, old)

@@ -97,11 +97,45 @@ class _Agents:
         self.last_state_t = np.full(n, -np.inf)
         self.events: list[Event] = []
         self.rejected_by_agents = np.zeros(n, dtype=np.int64)
+        self.landed_word: list[bool | None] = [None] * n
+        """The agent's last word (phase done): its drone landed, or not; None before it."""
         self.lock = threading.Lock()
 
 
+class _Judge:
+    """The run's figures from the assembled records, as a one-process fly's runner keeps them
+    (:class:`~showctl.runtime.summary.SummaryAccumulator`): separation and fence on the drones'
+    positions (truth where the agents' simulators give it), tracking in the show, heights."""
+
+    def __init__(self, show: CompiledShow) -> None:
+        from showctl.runtime.summary import SummaryAccumulator
+
+        self.stage = show.stage
+        self.acc = SummaryAccumulator(list(show.drone_names), show.stage.min_separation_m, show.stage.d_safe_m)
+        self.acc.s.tracking_limit_m = show.stage.tracking_limit_m
+
+    def add(self, rec: TickRecord, on_ground: np.ndarray, lost: np.ndarray) -> None:
+        from showctl.runtime.runner import GROUND_TOLERANCE_M, _outside_box
+        from showctl.runtime.summary import closest_pair
+
+        stage = self.stage
+        pos = np.where(np.isfinite(rec.true_pose), rec.true_pose, rec.est_pose)[:, :3]
+        _, pair = closest_pair(np.where(lost[:, None], np.nan, pos))
+        z = pos[:, 2] - stage.ground_z_m
+        with np.errstate(invalid="ignore"):
+            fence_out = _outside_box(np.nan_to_num(pos, nan=np.nan), stage.geofence.min_m, stage.geofence.max_m,
+                                     skip_floor=~(z >= GROUND_TOLERANCE_M))
+        fence_out = np.where(np.isfinite(fence_out) & ~on_ground, fence_out, 0.0)
+        tracking = np.linalg.norm(pos - rec.desired_pose[:, :3], axis=1)
+        tracked = (rec.mode == int(DroneMode.SHOW)) & np.isfinite(tracking)
+        status = np.clip(np.asarray(rec.status, dtype=np.int64), 0, len(LPStatus) - 1)
+        self.acc.add(rec.t_s, pair, tracking, tracked, fence_out, np.zeros(0), status, np.asarray(rec.solve_time_s),
+                     np.zeros(len(pos), dtype=np.int64), bool(rec.deadline_missed), np.where(np.isfinite(z), z, np.nan))
+
+
 def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
-    """Run the distributed show; returns the exit code (0 all landed, 1 otherwise, 2 refused)."""
+    """Run the distributed show; returns the exit code (0 flown: every drone took off, flew within
+    its limits and its agent reported it landed; 1 otherwise; 2 refused)."""
     from showctl.errors import ShowctlError
     from showctl.flightlog.writer import FlightLogWriter
     from showctl.ui.dashboard import Dashboard
@@ -170,6 +204,7 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
                 agents.rejected_by_agents[i] = int(data.get("rejected", 0))
             elif ph == "done":
                 agents.phase[i] = "done"
+                agents.landed_word[i] = bool(data.get("landed", False))
 
     qy = session.declare_queryable(SYNC_KEY, on_sync)
     sub_s = session.declare_subscriber(f"{prefix}/drone/*/state", on_state)
@@ -281,6 +316,8 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, validator
         kill_t = float(t)
     lost = np.zeros(n, dtype=bool)
     silent = np.zeros(n, dtype=bool)
+    judge = _Judge(show)
+    wall0 = time.monotonic()
     dash = Dashboard(telemetry, console=console, live=not cfg.plain).start()
     dt = 1.0 / cfg.rate_hz
     k = 0
@@ -354,6 +391,8 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, validator
             rec = assemble_record(k, t, rows)
             rec.mode[lost] = int(DroneMode.LOST)
             rec.deadline_missed = bool(late > dt) or rec.deadline_missed
+            if t >= 0:
+                judge.add(rec, on_ground, lost)
             if writer is not None:
                 try:
                     for e in events[getattr(writer, "_n_ev", 0):]:
@@ -380,13 +419,38 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, validator
             term_keys.stop()
         if writer is not None:
             writer.close()
-    landed = [names[i] for i in range(n) if not lost[i]]
+    from showctl.runtime.verdict import flight_verdict
+
+    # landed: what each agent says of its drone at the end (its last word follows its last tick),
+    # else what its last telemetry measured — never the mere absence of bad news
+    wait_until = time.monotonic() + 3.0
+    while time.monotonic() < wait_until:
+        with agents.lock:
+            if all(agents.landed_word[i] is not None or lost[i] or procs[i].poll() is not None for i in range(n)):
+                break
+        time.sleep(0.02)
+    final = np.asarray(rows_mode(agents), dtype=np.int64)
+    with agents.lock:
+        word = list(agents.landed_word)
+        measured = np.isin(final, [int(DroneMode.LANDED)]) & agents.on_ground
+    landed = [names[i] for i in range(n) if not lost[i] and (word[i] is True or (word[i] is None and measured[i]))]
+    stopped = [names[i] for i in range(n) if final[i] == int(DroneMode.STOPPED)]
+    summary = judge.acc.finish(time.monotonic() - wall0, len(landed), len(events))
+    verdict = flight_verdict(summary, landed, [names[i] for i in np.flatnonzero(lost)], stopped=stopped)
     rej = validator.n_rejected
     console.print(f"distributed show over at t = {t:.2f} s: landed {len(landed)}/{n}"
                   + (f"; LOST (check them!): {', '.join(names[i] for i in np.flatnonzero(lost))}" if lost.any() else "")
                   + f"; state messages accepted {validator.accepted}, rejected {rej}"
                   + (f" {dict(validator.rejected)}" if rej else "") + f"; conductor deadline misses {misses}",
                   highlight=False, markup=False, soft_wrap=True)  # one line: scripts and tests match it
+    console.print(verdict.text, highlight=False, markup=False, soft_wrap=True)
     if cfg.log_path is not None:
         console.print(f"flight log: {cfg.log_path}", highlight=False)
-    return 0 if not lost.any() else 1
+    return 0 if verdict.flown else 1
+
+
+def rows_mode(agents: _Agents) -> list[int]:
+    """Each drone's last reported mode (GROUND for an agent that never reported)."""
+    with agents.lock:
+        return [int(r["mode"][0]) if r.get("mode") and r["mode"][0] is not None else int(DroneMode.GROUND)
+                for r in agents.rows]

@@ -147,3 +147,21 @@ class SummaryAccumulator:
         s.landed = landed
         s.events = events
         return s
+
+
+def closest_pair(pos_m: np.ndarray) -> tuple[np.ndarray, tuple[float, int, int] | None]:
+    """Each drone's nearest-neighbour distance (N,) m and the closest pair (distance, i, j), i < j,
+    of positions (N, 3) m; rows that are not finite take no part (inf, and no pair without two)."""
+    pos = np.asarray(pos_m, dtype=float)
+    n = pos.shape[0]
+    nearest = np.full(n, np.inf)
+    ok = np.flatnonzero(np.isfinite(pos).all(axis=1))
+    if ok.size < 2:
+        return nearest, None
+    from scipy.spatial import cKDTree
+
+    d, j = cKDTree(pos[ok]).query(pos[ok], k=2)
+    nearest[ok] = d[:, 1]
+    k = int(np.argmin(d[:, 1]))
+    a, b = int(ok[k]), int(ok[j[k, 1]])
+    return nearest, (float(d[k, 1]), min(a, b), max(a, b))

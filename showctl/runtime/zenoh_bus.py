@@ -15,7 +15,7 @@ Invalid messages are dropped and counted by reason.
 :class:`ZenohBus` is the runner's bus in an agent: it publishes its own drone's state and gives
 the controller the peers' last states, with a margin that grows with a silent peer's age
 (``peer_max_speed × (age − silent_after)``, capped) — a peer that stopped talking keeps its last
-position as an obstacle.
+position as an obstacle; a peer whose last word was :data:`DOWN_STATUS` keeps it with no margin.
 """
 
 from __future__ import annotations
@@ -35,6 +35,11 @@ from showctl.errors import ConfigError
 from showctl.runtime.bus import StateMessage
 
 SYNC_KEY = "showctl/sync"
+
+DOWN_STATUS = "DOWN"
+"""The status a drone shares once it is on the ground with its show over (landed, or stopped and
+down): it cannot move again, so a peer keeps it as an obstacle without a growing margin even
+after its agent has exited. (A silent peer still in the air may be anywhere its speed allows.)"""
 
 
 def show_prefix(content_hash: str) -> str:
@@ -260,6 +265,12 @@ class ZenohBus:
             intent_mps = None
         self._pub.put(encode_state(msg, intent_mps))
 
+    def put_last_word(self, position_m, status: str) -> None:
+        """Publish a final state at rest (e.g. :data:`DOWN_STATUS` after touch-down), stamped just
+        after the last one so that peers accept it as newer."""
+        t = self._last_t + 1e-3 if math.isfinite(self._last_t) else 0.0
+        self.put(t, position_m, (0.0, 0.0, 0.0), status)
+
     # --- the runner's bus interface ------------------------------------------------------------
     def publish(self, mask: np.ndarray, positions_m: np.ndarray, velocities_mps: np.ndarray, stamps_s: np.ndarray,
                 intents_mps: np.ndarray | None = None) -> None:
@@ -278,8 +289,13 @@ class ZenohBus:
             vel = self.peers.velocities_mps[ids].copy()
             stamps = self.peers.stamps_s[ids].copy()
             intents = np.where(self.peers.has_intent[ids, None], self.peers.intents_mps[ids], vel)
+            down = np.array([self.peers.status[i] == DOWN_STATUS for i in ids], dtype=bool)
         age = t_s - stamps
         margin = np.clip(self.peer_max_speed_mps * (age - self.silent_after_s), 0.0, self.margin_cap_m)
+        # a drone down on the ground cannot move: its agent exiting (the end of its part of the
+        # show) must not grow it into an obstacle the others flee from (seen: a drone 2 m beside a
+        # finished one climbed to 3.4 m while "landing")
+        margin[down] = 0.0
         return SharedStates(ids + 1, pos, stamps, vel, margin if np.any(margin > 0) else None, intents)
 
     def nearest_m(self, position_m: np.ndarray) -> float:

@@ -5,19 +5,27 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from showctl.flightlog import read_log
 from showctl.records import DroneMode
 from tests.fly.conftest import HOP
+
+# six real-time processes for ~30 s each: the full command runs them; the quick one keeps the bus,
+# the validator and the agent's refusals (tests/fly/test_zenoh_bus.py)
+pytestmark = pytest.mark.slow
 
 SHOWCTL = [sys.executable, "-c", "from showctl.cli import main; main()"]
 NAMES = ["ana", "ben", "cleo", "dan", "eva"]
 
 
 def fly(tmp_path, *extra):
+    # at half speed (show time runs at half the wall clock, so each agent's 25 ms tick has 50 ms):
+    # six real-time processes on two shared cores otherwise miss deadlines, and the honest verdict
+    # (tracking within the bound) then fails the machine, not the software
     log = tmp_path / "dist.mcap"
     p = subprocess.run([*SHOWCTL, "fly", str(HOP), "--distributed", "--countdown", "0.5", "--log", str(log),
-                        "--settle-timeout", "2", *extra], capture_output=True, text=True, timeout=80,
+                        "--settle-timeout", "2", "--speedup", "0.5", *extra], capture_output=True, text=True, timeout=120,
                        stdin=subprocess.DEVNULL)
     agents = {n: (tmp_path / "dist-agents" / f"{n}.log").read_text() for n in NAMES}
     return p, log, agents
@@ -37,6 +45,10 @@ def test_five_agents_fly_the_show_over_zenoh(tmp_path):
     z = flown.est_pose[:, :, 2]
     assert np.nanmax(z) > 1.0  # they did fly
     assert np.nanmin(flown.nearest_m) > 0.8
+    # hop_5 goes straight up and down: no drone is pushed off its column (a finished agent's drone,
+    # silent on the ground, once grew into an obstacle its neighbour fled from by 1.6 m)
+    xy = flown.true_pose[:, :, :2] - np.asarray(flown.show.homes_m)[None, :, :2]
+    assert np.nanmax(np.linalg.norm(xy, axis=2)) < 0.3
 
 
 def test_killing_one_agent_is_reported_and_the_others_keep_flying(tmp_path):

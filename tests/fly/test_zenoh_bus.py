@@ -11,7 +11,7 @@ import pytest
 
 from showctl.runtime.bus import StateMessage
 from showctl.runtime.conductor import free_port
-from showctl.runtime.zenoh_bus import SYNC_KEY, StateValidator, ZenohBus, encode_state, open_session, show_prefix, state_key
+from showctl.runtime.zenoh_bus import DOWN_STATUS, SYNC_KEY, StateValidator, ZenohBus, encode_state, open_session, show_prefix, state_key
 
 NAMES = ("ana", "ben", "cleo")
 P = "showctl/abcdef123456"
@@ -91,12 +91,20 @@ def test_bus_over_zenoh_shares_states_and_rejects_bad_ones():
         assert later.margin_m[0] == pytest.approx(2.0 * (t_later - later.stamps_s[0] - 0.2))
         assert later.margin_m[0] > 1.0
         assert bus_a.snapshot(s0 + 100).margin_m[0] == pytest.approx(3.0)
+        # ben's last word is that he is down on the ground: however long he is silent after it
+        # (his agent has exited), he stays where he is, with no margin to flee from
+        assert _wait(lambda: (bus_b.put(time.monotonic(), [1.0, 2.0, 0.0], [0, 0, 0], status=DOWN_STATUS) or True)
+                     and bus_a.peers.status[1] == DOWN_STATUS)
+        s1 = float(bus_a.peers.stamps_s[1])
+        down = bus_a.snapshot(s1 + 100)
+        assert down.margin_m is None or down.margin_m[0] == 0.0
+        assert np.allclose(down.positions_m[0], [1.0, 2.0, 0.0])
         before = bus_a.validator.n_rejected
         raw.put(good(name="cleo", index=2, t=1e9, seq=10**6))  # spoofed: cleo on ben's key
         raw.put(b'{"drone": "ben"')  # invalid
         raw.put(good(t=1e9, seq=10**6, position_m=[float("nan"), 0.0, 0.0]))
         assert _wait(lambda: bus_a.validator.n_rejected >= before + 3)
-        assert np.allclose(bus_a.peers.positions_m[1], [1.0, 2.0, 1.5])
+        assert np.allclose(bus_a.peers.positions_m[1], [1.0, 2.0, 0.0])  # ben's last true word
         assert not np.isfinite(bus_a.peers.positions_m[2]).any()
     finally:
         b.close()
@@ -126,3 +134,21 @@ def test_agent_refuses_another_show_or_a_clock_too_far_off(hop_show, case):
         q.undeclare()
     finally:
         cond.close()
+
+
+def test_an_agent_shares_down_only_when_its_drone_is_on_the_ground_after_its_show():
+    from types import SimpleNamespace
+
+    from showctl.records import DroneMode
+    from showctl.runtime.agent import shared_status
+
+    def runner(mode, on_ground):
+        return SimpleNamespace(mode=np.array([int(mode)]),
+                               last_state=SimpleNamespace(on_ground=np.array([on_ground])))
+
+    assert shared_status(runner(DroneMode.LANDED, True)) == DOWN_STATUS
+    assert shared_status(runner(DroneMode.STOPPED, True)) == DOWN_STATUS
+    assert shared_status(runner(DroneMode.LANDED, False)) == "LANDED"  # the autopilot still descends
+    assert shared_status(runner(DroneMode.GROUND, True)) == "GROUND"  # before take-off: it will fly
+    assert shared_status(runner(DroneMode.SHOW, False)) == "SHOW"
+    assert shared_status(SimpleNamespace(mode=np.array([int(DroneMode.SHOW)]), last_state=None)) == "SHOW"
