@@ -38,7 +38,7 @@ def fail(exc: ShowctlError) -> typer.Exit:
 
 def _register() -> None:
     # Imported for their side effect of registering commands; kept lazy in each module.
-    for optional in ("bench_lp", "bench_swarm", "bench_safety", "compile_cmd", "simulate_cmd", "validate_cmd", "report_cmd", "fly_cmd", "experiment_cmd", "virtual_cmd", "sitl_cmd", "keys_cmd", "bench_security"):
+    for optional in ("bench_lp", "bench_swarm", "bench_safety", "compile_cmd", "simulate_cmd", "validate_cmd", "report_cmd", "fly_cmd", "experiment_cmd", "virtual_cmd", "sitl_cmd", "fleet_cmd", "keys_cmd", "bench_security"):
         try:
             __import__(f"showctl.cli.{optional}")
         except ModuleNotFoundError as exc:

@@ -43,6 +43,8 @@ def up(
     binary: Path = typer.Option(None, "--binary", help="arducopter SITL binary (default $ARDUPILOT_SITL or ../shared/sitl/)."),
     workdir: Path = typer.Option(None, "--workdir", help="Parent of the instances' directories (default a new temporary one)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --fleet-out."),
+    signing_secret: Path = typer.Option(None, "--signing-secret", help="MAVLink 2 signing: provision every vehicle "
+                                        "(over SERIAL0) with its key from this fleet secret (made if missing)."),
 ) -> None:
     """Boot one ArduCopter SITL instance per drone of SHOW, at its home, each with its own MAV_SYSID,
     every serial port on loopback; write FLEET.yaml (show origin included) and run until Ctrl-C.
@@ -67,7 +69,17 @@ def up(
         try:
             sitl.check_running(1.5)
             profile = "sitl-copter" if command_mode == "velocity" else "bebop2"
-            sitl.write_fleet_file(fleet_out, command_mode=command_mode, profile=profile)
+            extra = {}
+            if signing_secret is not None:
+                from showctl.fleet.signing import load_fleet_secret, make_fleet_secret, vehicle_key
+
+                if not signing_secret.exists():
+                    make_fleet_secret(signing_secret)
+                secret = load_fleet_secret(signing_secret)
+                for inst in sitl.instances:
+                    inst.provision_signing(vehicle_key(secret, inst.system_id))
+                extra["signing"] = {"secret_file": str(signing_secret.resolve())}
+            sitl.write_fleet_file(fleet_out, command_mode=command_mode, profile=profile, extra=extra)
         except BaseException:
             sitl.stop()
             raise

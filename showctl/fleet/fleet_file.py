@@ -68,6 +68,17 @@ class DroneLink(BaseModel):
     """``ekf_origin: set`` only: where the vehicle's local origin lies in the show frame, metres."""
     yaw_deg: float = 0.0
     """``ekf_origin: set`` only: heading of the vehicle's local east axis in the show frame, degrees CCW."""
+    setup_connection: str | None = None
+    """The vehicle's trusted link (its first serial port, SERIAL0: USB, or SITL's first port), used
+    only to provision its MAVLink signing key (``showctl fleet sign``); never flown on, since
+    ArduPilot accepts unsigned frames there."""
+
+    @field_validator("setup_connection")
+    @classmethod
+    def _setup_connection(cls, value: str | None) -> str | None:
+        if value is not None and not _CONNECTION.match(value) and not value.startswith("/dev/"):
+            raise ValueError(f"setup_connection {value!r} is not udpin:/udpout:/tcp:HOST:PORT or a /dev/ serial device")
+        return value
 
     @field_validator("connection")
     @classmethod
@@ -79,6 +90,16 @@ class DroneLink(BaseModel):
         if not 0 < port < 65536:
             raise ValueError(f"port {port} out of range")
         return value
+
+
+class SigningSpec(BaseModel):
+    """MAVLink 2 signing of the whole fleet (see :mod:`showctl.fleet.signing`)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    secret_file: str
+    """The fleet secret (64 hex digits, mode 0600; ``showctl fleet secret PATH``), relative to
+    FLEET.yaml; each vehicle's key is derived from it and the vehicle's system id."""
 
 
 class FleetFile(BaseModel):
@@ -101,8 +122,22 @@ class FleetFile(BaseModel):
     takeoff_height_m: float = Field(default=0.3, gt=0.05, le=5.0)
     """Velocity mode: the height of the autopilot's own take-off (MAV_CMD_NAV_TAKEOFF, needed
     before ArduCopter GUIDED acts on velocity setpoints); the LPs take over above it."""
+    signing: SigningSpec | None = None
+    """MAVLink 2 signing: showctl signs every frame and refuses unsigned ones. Without it anyone
+    who reaches a vehicle's link can command it (preflight says so)."""
     drones: tuple[DroneLink, ...] = Field(min_length=1)
     """The vehicles, in fleet order."""
+
+    def signing_secret(self, base_dir: Path | None = None) -> bytes | None:
+        """The fleet secret (read from ``signing.secret_file``), or None without signing."""
+        if self.signing is None:
+            return None
+        from showctl.fleet.signing import load_fleet_secret
+
+        p = Path(self.signing.secret_file)
+        if base_dir is not None and not p.is_absolute():
+            p = base_dir / p
+        return load_fleet_secret(p)
 
     @model_validator(mode="after")
     def _unique(self) -> FleetFile:

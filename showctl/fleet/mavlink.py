@@ -140,6 +140,7 @@ class MavlinkFleet(Fleet):
         origin: ShowOrigin | None = None,
         ready_timeout_s: float = 90.0,
         takeoff_height_m: float = 0.3,
+        signing_secret: bytes | None = None,
     ) -> None:
         if not drones:
             raise ConfigError("a MAVLink fleet needs at least one drone")
@@ -161,6 +162,9 @@ class MavlinkFleet(Fleet):
         self.origin = origin
         self.ready_timeout_s = float(ready_timeout_s)
         self.takeoff_height_m = float(takeoff_height_m)
+        self.signing_secret = signing_secret
+        """MAVLink 2 signing (:mod:`showctl.fleet.signing`): every frame sent is signed with the
+        vehicle's key and unsigned or wrongly signed frames received are dropped."""
         self.takeoff_trigger_mps = 0.03
         """Velocity mode: a grounded vehicle is sent NAV_TAKEOFF once its LP asks to climb this fast
         (the LP's step from a vehicle at rest is at most a·Δt, 0.06 m/s at 2.5 m/s² and 40 Hz)."""
@@ -186,7 +190,8 @@ class MavlinkFleet(Fleet):
         return cls(spec.drones, clock=clock, heartbeat_timeout_s=spec.heartbeat_timeout_s,
                    base_dir=Path(path).parent, start=start,
                    connect_timeout_s=spec.connect_timeout_s, origin=spec.origin,
-                   ready_timeout_s=spec.ready_timeout_s, takeoff_height_m=spec.takeoff_height_m)
+                   ready_timeout_s=spec.ready_timeout_s, takeoff_height_m=spec.takeoff_height_m,
+                   signing_secret=spec.signing_secret(Path(path).parent))
 
     # --- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -194,8 +199,12 @@ class MavlinkFleet(Fleet):
         if self._links:
             return
         try:
-            for spec, prof in zip(self._specs, self._profiles):
+            for i, (spec, prof) in enumerate(zip(self._specs, self._profiles)):
                 conn = open_connection(spec.connection, GCS_SYSTEM_ID, GCS_COMPONENT_ID)
+                if self.signing_secret is not None:
+                    from showctl.fleet.signing import enable_signing, vehicle_key
+
+                    enable_signing(conn, vehicle_key(self.signing_secret, spec.system_id), link_id=i % 256)
                 link = _Link(spec=spec, profile=prof, conn=conn,
                              tracker=VehicleTracker(spec.localization, self.heartbeat_timeout_s),
                              climb_max_mps=prof.max_climb_speed_mps,
@@ -232,6 +241,11 @@ class MavlinkFleet(Fleet):
         ready_timeout_s = self.ready_timeout_s if ready_timeout_s is None else float(ready_timeout_s)
         missing = self._wait_links(lambda link: link.tracker.heartbeats > 0, timeout_s)
         if missing:
+            if self.signing_secret is not None:
+                raise FleetError(f"no signed heartbeat from {', '.join(missing)} within {timeout_s:.1f} s "
+                                 "(unsigned and wrongly signed frames are refused)",
+                                 hint="provision the vehicles with this fleet's keys (`showctl fleet sign FLEET.yaml`), "
+                                 "and check the connections and system ids")
             raise FleetError(f"no heartbeat from {', '.join(missing)} within {timeout_s:.1f} s",
                              hint="check FLEET.yaml connections and system ids, and that the vehicles are on")
         everyone = list(range(self.n_drones))
@@ -754,6 +768,14 @@ class MavlinkFleet(Fleet):
         from showctl.runtime.preflight import PreflightFinding
 
         out = []
+        if self.signing_secret is None:
+            out.append(PreflightFinding("fleet", "warning", "MAVLink signing is off: any process that reaches a "
+                                        "vehicle's link can arm, disarm or steer it (FLEET.yaml `signing:`)", None))
+        else:
+            for name in self.unsigned_accepted():
+                out.append(PreflightFinding("fleet", "error", f"{name}: its flight link answers unsigned commands "
+                                            "(its first serial port SERIAL0, or a vehicle without this fleet's key): "
+                                            "fly on another serial link", name))
         for i in range(self.n_drones):
             name = self.drone_names[i]
             tr = self._links[i].tracker
@@ -768,6 +790,27 @@ class MavlinkFleet(Fleet):
             if not rep.ok:
                 out.append(PreflightFinding("fleet", "error", f"{name}: link-loss failsafe {rep.action}: {rep.detail}", name))
         return out
+
+    def unsigned_accepted(self, timeout_s: float = 1.5) -> list[str]:
+        """Signed fleets: the drones whose flight link answers an unsigned command.
+
+        Sends each vehicle one unsigned MAV_CMD_REQUEST_MESSAGE (AUTOPILOT_VERSION) and waits
+        ``timeout_s`` for its COMMAND_ACK (signed, as every frame this fleet accepts). ArduPilot
+        answers unsigned frames only on its first serial port (SERIAL0) or before it holds a key.
+        (Frames sent by other threads meanwhile go out unsigned too and are dropped: the window
+        is one ACK wait, well inside the GCS failsafe's timeout.)"""
+        if self.signing_secret is None:
+            return [self.drone_names[i] for i in range(self.n_drones)]
+        everyone = list(range(self.n_drones))
+        for link in self._links:
+            link.conn.mav.signing.sign_outgoing = False
+        try:
+            got = self.command_long_many(everyone, codec.MAV_CMD_REQUEST_MESSAGE, (codec.MSG_ID_AUTOPILOT_VERSION,),
+                                         timeout_s, retries=0)
+        finally:
+            for link in self._links:
+                link.conn.mav.signing.sign_outgoing = True
+        return [self.drone_names[i] for i, r in got.items() if r is not None]
 
     def prepare_show(self, timeout_s: float = 3.0) -> None:
         """Put every vehicle in the guided mode of the fleet's command mode (GUIDED for velocity,

@@ -67,10 +67,26 @@ def _defaults_beside(binary: Path) -> list[Path]:
     return [parm] if parm.is_file() else []
 
 
-def _udp_socket(host: str = "127.0.0.1") -> socket.socket:
+def _udp_socket(host: str = "127.0.0.1", port: int = 0) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind((host, 0))
+    s.bind((host, port))
     return s
+
+
+def _clear_signing(setup_connection: str, system_id: int, timeout_s: float) -> None:
+    """SETUP_SIGNING with an all-zero key and timestamp over SERIAL0: the vehicle signs no more."""
+    import os
+
+    from pymavlink import mavutil
+
+    os.environ.setdefault("MAVLINK20", "1")
+    conn = mavutil.mavlink_connection(setup_connection, source_system=250, source_component=190)
+    try:
+        if conn.wait_heartbeat(timeout=timeout_s) is None:
+            raise FleetError(f"system {system_id}: no heartbeat on {setup_connection}")
+        conn.mav.setup_signing_send(int(system_id), 0, bytes(32), 0)
+    finally:
+        conn.close()
 
 
 def _free_udp_port(host: str) -> int:
@@ -103,6 +119,7 @@ class SitlInstance:
     defaults: Sequence[Path] | None = None
     gcs_port: int = 0
     aux_port: int = 0
+    setup_port: int = 0
     proc: subprocess.Popen | None = None
     _held: list[socket.socket] = field(default_factory=list)
 
@@ -115,6 +132,27 @@ class SitlInstance:
     def aux_connection(self) -> str:
         """A second link to the vehicle (SERIAL2), for another ground station."""
         return f"udpin:127.0.0.1:{self.aux_port}"
+
+    @property
+    def setup_connection(self) -> str:
+        """The vehicle's first serial port (SERIAL0), the trusted link keys are provisioned on
+        (held by this launcher between uses: see :meth:`provision_signing`)."""
+        return f"udpin:127.0.0.1:{self.setup_port}"
+
+    def provision_signing(self, key: bytes | None, timeout_s: float = 10.0) -> None:
+        """Give the vehicle its MAVLink signing key over SERIAL0 (``None``: an all-zero key and
+        timestamp, which turns its signing off again)."""
+        from showctl.fleet import signing
+
+        self._release()
+        try:
+            if key is None:
+                _clear_signing(self.setup_connection, self.system_id, timeout_s)
+            else:
+                signing.provision(self.setup_connection, self.system_id, key, timeout_s)
+        finally:
+            s0 = _udp_socket(port=self.setup_port)
+            self._held = [s0]
 
     @property
     def pid(self) -> int | None:
@@ -133,8 +171,9 @@ class SitlInstance:
         parm = self.workdir / "showctl.parm"
         parm.write_text("".join(f"{k} {float(v):g}\n" for k, v in sorted(self.params.items())), encoding="ascii")
         defaults = list(_defaults_beside(self.binary) if self.defaults is None else self.defaults) + [parm]
-        s0 = _udp_socket()
+        s0 = _udp_socket(port=self.setup_port)
         self._held = [s0]
+        self.setup_port = s0.getsockname()[1]
         if not self.gcs_port:
             self.gcs_port = _free_udp_port("127.0.0.1")
         if not self.aux_port:
@@ -144,7 +183,7 @@ class SitlInstance:
         cmd = [str(self.binary), "--model", "+", "--speedup", f"{self.speedup:g}",
                "--defaults", ",".join(str(p) for p in defaults), "--sysid", str(int(self.system_id)),
                "--home", f"{lat:.9f},{lon:.9f},{alt:.3f},{hdg:.2f}",
-               "--serial0", f"udpclient:127.0.0.1:{s0.getsockname()[1]}",
+               "--serial0", f"udpclient:127.0.0.1:{self.setup_port}",
                "--serial1", f"udpclient:127.0.0.1:{self.gcs_port}",
                "--serial2", f"udpclient:127.0.0.1:{self.aux_port}",
                "--rc-in-port", str(rc_port)]
@@ -250,12 +289,14 @@ class SitlFleet:
             time.sleep(0.05)
 
     def fleet_dict(self, command_mode: str = "velocity", profile: str = "sitl-copter",
-                   connect_timeout_s: float = 90.0) -> dict:
-        """FLEET.yaml contents for these instances (origin, one drone per instance)."""
+                   connect_timeout_s: float = 90.0, extra: Mapping | None = None) -> dict:
+        """FLEET.yaml contents for these instances (origin, one drone per instance; ``extra``
+        top-level fields such as ``signing``)."""
         return {
             "backend": "mavlink",
             "connect_timeout_s": connect_timeout_s,
             "origin": self.origin.model_dump(),
+            **dict(extra or {}),
             "drones": [{"name": n, "connection": inst.connection, "system_id": inst.system_id,
                         "command_mode": command_mode, "profile": profile}
                        for n, inst in zip(self.names, self.instances)],

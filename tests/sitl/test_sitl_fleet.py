@@ -224,3 +224,76 @@ def test_killed_showctl_leaves_the_landing_to_the_firmware_failsafe(sitl_five, t
         assert watch.z_up_m < 0.3
     finally:
         watch.close()
+
+
+def _ack_of_request(connection: str, system_id: int, key: bytes | None, timeout_s: float = 2.5):
+    """One MAV_CMD_REQUEST_MESSAGE(AUTOPILOT_VERSION) on ``connection`` (signed with ``key``, or
+    unsigned): the COMMAND_ACK's result, or None when the vehicle does not answer."""
+    import time
+
+    from pymavlink import mavutil
+
+    from showctl.fleet.signing import enable_signing
+
+    conn = mavutil.mavlink_connection(connection, source_system=253, source_component=190)
+    try:
+        if key is not None:
+            enable_signing(conn, key)
+        # a UDP link is answered once the vehicle has sent on it: wait for its first datagram
+        # (a heartbeat with the wrong key is dropped by the parser, but its sender is known)
+        end = time.monotonic() + 10.0
+        while not conn.clients and time.monotonic() < end:
+            conn.recv_match(blocking=True, timeout=0.2)
+        assert conn.clients, "the vehicle sent nothing on its flight link"
+        conn.mav.command_long_send(system_id, 1, codec.MAV_CMD_REQUEST_MESSAGE, 0, codec.MSG_ID_AUTOPILOT_VERSION,
+                                   0, 0, 0, 0, 0, 0)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+            if m is not None and m.command == codec.MAV_CMD_REQUEST_MESSAGE and m.get_srcSystem() == system_id:
+                return int(m.result)
+        return None
+    finally:
+        conn.close()
+
+
+def test_a_signed_vehicle_answers_only_showctls_signed_commands_on_its_flight_link(sitl_five, tmp_path) -> None:
+    """MAVLink 2 signing on the real firmware: the key provisioned over SERIAL0, then on SERIAL1 an
+    unsigned and a wrong-key request go unanswered, the signed one is answered; a signed fleet
+    connects (signed heartbeats, ACKed telemetry rates) and its preflight probe finds the link
+    closed to unsigned commands; a fleet with another secret cannot connect."""
+    from showctl.errors import FleetError
+    from showctl.fleet.fleet_file import parse_fleet
+    from showctl.fleet.mavlink import MavlinkFleet
+    from showctl.fleet.signing import load_fleet_secret, make_fleet_secret, vehicle_key
+
+    k = 3
+    inst = sitl_five.instances[k]
+    secret = load_fleet_secret(make_fleet_secret(tmp_path / "fleet.key"))
+    other = load_fleet_secret(make_fleet_secret(tmp_path / "other.key"))
+    key = vehicle_key(secret, inst.system_id)
+    spec = sitl_five.fleet_dict(command_mode="velocity", profile="sitl-copter")
+    spec["drones"] = [spec["drones"][k]]
+    drones = parse_fleet(spec).drones
+    inst.provision_signing(key)
+    try:
+        assert _ack_of_request(inst.connection, inst.system_id, None) is None
+        assert _ack_of_request(inst.connection, inst.system_id, vehicle_key(other, inst.system_id)) is None
+        assert _ack_of_request(inst.connection, inst.system_id, key) == codec.MAV_RESULT_ACCEPTED
+        fleet = MavlinkFleet(drones, signing_secret=secret, origin=sitl_five.origin, connect_timeout_s=15)
+        try:
+            fleet.connect(ready_timeout_s=60)
+            assert fleet.unsigned_accepted() == []
+            msgs = [f.message for f in fleet.preflight_checks()]
+            assert not any("signing is off" in m or "unsigned" in m for m in msgs), msgs
+        finally:
+            fleet.close()
+        wrong = MavlinkFleet(drones, signing_secret=other, connect_timeout_s=4)
+        try:
+            with pytest.raises(FleetError, match="no signed heartbeat"):
+                wrong.connect()
+        finally:
+            wrong.close()
+    finally:
+        inst.provision_signing(None)  # the module's other vehicles are unsigned: leave this one so too
+    assert _ack_of_request(inst.connection, inst.system_id, None) == codec.MAV_RESULT_ACCEPTED
