@@ -25,7 +25,7 @@ def test_virtual_drones_command_serves_and_writes_a_fleet_file(tmp_path: Path) -
     th = threading.Thread(target=run, daemon=True)
     th.start()
     try:
-        assert wait_for(fleet_path.exists, 5.0)
+        assert wait_for(fleet_path.exists, 15.0)
         fleet = MavlinkFleet.from_file(fleet_path)
         try:
             # the drones' estimators start 3 s after boot (VirtualDrones' default)

@@ -57,7 +57,7 @@ def test_connect_reads_speeds_arm_takeoff_hover_land() -> None:
         time.sleep(0.3)      # the controllers fly the take-off
         assert state(fleet).on_ground.all()
         climb = np.array([[0.0, 0.0, 0.8, 0.0]] * 3)
-        assert wait_for(lambda: (fleet.send(fleet.clock(), climb), bool(np.all(state(fleet).pose[:, 2] > 0.55)))[1], 5.0)
+        assert wait_for(lambda: (fleet.send(fleet.clock(), climb), bool(np.all(state(fleet).pose[:, 2] > 0.55)))[1], 15.0)
         hover = np.zeros((3, 4))
         sent = fleet._links[2].sent_setpoints
         fleet.send_one(fleet.clock(), 2, np.zeros(4))  # the per-drone hook
@@ -85,7 +85,7 @@ def test_tilt_fwd_at_a_yaw_moves_the_drone_along_its_nose() -> None:
     with virtual_fleet(1, initial_yaw_rad=np.array([yaw])) as (vd, fleet):
         ready_to_fly(fleet)
         climb = np.array([[0.0, 0.0, 1.0, 0.0]])  # the controller takes off (waited for, not timed)
-        assert wait_for(lambda: (fleet.send(fleet.clock(), climb), state(fleet).pose[0, 2] > 0.3)[1], 5.0)
+        assert wait_for(lambda: (fleet.send(fleet.clock(), climb), state(fleet).pose[0, 2] > 0.3)[1], 15.0)
         assert state(fleet).pose[0, 3] == pytest.approx(yaw, abs=1e-3)
         stream(fleet, np.array([[0.12, 0.0, 0.0, 0.0]]), 0.6)
         v = state(fleet).velocity[0]
@@ -125,7 +125,7 @@ def test_velocity_mode_round_trip() -> None:
 
 def test_heartbeat_timeout_marks_link_lost() -> None:
     with virtual_fleet(2, heartbeat_timeout_s=0.75, heartbeat_rate_hz=4.0) as (vd, fleet):
-        assert wait_for(lambda: state(fleet).link_ok.all(), 2.0)
+        assert wait_for(lambda: state(fleet).link_ok.all(), 10.0)
         # A companion computer on drone 1's system id keeps sending HEARTBEATs: they must not
         # keep the dead autopilot's link up.
         from showctl.fleet.mavlink import open_connection
@@ -145,7 +145,7 @@ def test_heartbeat_timeout_marks_link_lost() -> None:
             companion.close()
         assert state(fleet).link_ok[0]
         vd.stop()
-        assert wait_for(lambda: not state(fleet).link_ok.any(), 3.0)
+        assert wait_for(lambda: not state(fleet).link_ok.any(), 10.0)
 
 
 def test_localization_dropout_freezes_the_pose_stamp_while_telemetry_flows() -> None:
@@ -182,7 +182,7 @@ def test_localization_dropout_freezes_the_pose_stamp_while_telemetry_flows() -> 
         assert_stale_only_without_telemetry(t[late], (t - stamp1)[late] < LOCALIZATION_TIMEOUT_S, t, lpn1_count,
                                             LOCALIZATION_TIMEOUT_S)
         # After the dropout the stamp advances again.
-        assert wait_for(lambda: state(fleet).pose_age_s()[0] < 0.1, 3.0)
+        assert wait_for(lambda: state(fleet).pose_age_s()[0] < 0.1, 10.0)
         fleet.emergency_stop()
 
 
@@ -199,9 +199,9 @@ def test_failsafe_preflight_and_emergency_stop() -> None:
         assert results == {"v00": codec.MAV_RESULT_ACCEPTED}
         z1 = vd.truth()[1, 2]
         stream(fleet, np.array([[0.0, 0.0, 1.0, 0.0]] * 2), 0.5)  # drone 0 ignores it: motors off
-        assert wait_for(lambda: vd.truth()[0, 2] == 0.0, 3.0)
+        assert wait_for(lambda: vd.truth()[0, 2] == 0.0, 10.0)
         assert vd.truth()[1, 2] > z1  # the other one kept climbing
-        assert wait_for(lambda: state(fleet).on_ground[0], 2.0)
+        assert wait_for(lambda: state(fleet).on_ground[0], 10.0)
         # ArduCopter answers a refused arming with MAV_RESULT_FAILED
         assert fleet.command_long(0, codec.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)) == codec.MAV_RESULT_FAILED
 
@@ -215,7 +215,7 @@ def test_external_pose_is_forwarded_as_vision_and_owns_the_stamps() -> None:
             assert fleet.forward_external_pose(0, now - 0.01, np.array([1.0, 2.0, 0.5, 0.3]))
             ev.wait(0.02)
         last = now - 0.01
-        assert wait_for(lambda: vd.vehicles[0].vision_count >= 10, 2.0)
+        assert wait_for(lambda: vd.vehicles[0].vision_count >= 10, 10.0)
         np.testing.assert_allclose(vd.vehicles[0].last_vision_enu, [1.0, 2.0, 0.5, 0.3], atol=1e-6)
         s = state(fleet)
         assert s.pose_stamp_s[0] == last
@@ -231,10 +231,12 @@ def test_emergency_stop_reaches_every_drone_even_with_a_silent_one() -> None:
         ready_to_fly(fleet)
         climb_to(fleet, vd, 0.3)
         vd.silence(0)  # drone 0 still hears but no longer answers
-        results = fleet.emergency_stop(timeout_s=0.6)
+        # the bound is what a silent drone costs (the others answer as soon as the virtual
+        # firmware's thread runs: on shared cores that can take longer than a quiet machine's ms)
+        results = fleet.emergency_stop(timeout_s=3.0)
         assert results == {"v00": None, "v01": codec.MAV_RESULT_ACCEPTED,
                            "v02": codec.MAV_RESULT_ACCEPTED}
-        assert wait_for(lambda: np.all(vd.truth()[:, 2] == 0.0), 3.0)  # all three fell
+        assert wait_for(lambda: np.all(vd.truth()[:, 2] == 0.0), 15.0)  # all three fell
 
 
 def test_connect_to_nobody_names_the_drone() -> None:

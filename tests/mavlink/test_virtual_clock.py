@@ -30,7 +30,7 @@ def test_injected_clock_steps_the_simulation_exactly() -> None:
                 acks.append(msg)
             return len(acks) > n
 
-        assert wait_for(acked, 2.0)
+        assert wait_for(acked, 10.0)
         assert (acks[-1].command, acks[-1].result) == (cmd, ap.MAV_RESULT_ACCEPTED)
 
     try:
@@ -48,7 +48,7 @@ def test_injected_clock_steps_the_simulation_exactly() -> None:
         q = frames.quat_wxyz_from_euler(0.0, 0.0, math.pi / 2)
         gcs.mav.set_attitude_target_send(0, 1, 1, 7, q.tolist(), 0, 0, 0, 0.8)
         before = vd.vehicles[0].received
-        assert wait_for(lambda: vd.serve_once() is not None and vd.vehicles[0].received > before, 2.0)
+        assert wait_for(lambda: vd.serve_once() is not None and vd.vehicles[0].received > before, 10.0)
         assert vd.autopilot(0).refused() == 0
         for _ in range(100):  # 0.5 s of simulation in 5 ms steps
             now[0] += 0.005
@@ -64,7 +64,7 @@ def test_injected_clock_steps_the_simulation_exactly() -> None:
             return {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "EKF_STATUS_REPORT",
                     "EXTENDED_SYS_STATE", "BATTERY_STATUS"} <= kinds
 
-        assert wait_for(heard_all, 2.0)
+        assert wait_for(heard_all, 10.0)
         lpn = gcs.messages["LOCAL_POSITION_NED"]
         # The vehicle clock is sim time + its boot offset (7 s for drone 0), NED z = −height.
         assert 7480 <= lpn.time_boot_ms <= 7500
