@@ -101,8 +101,10 @@ EKF_FLAGS_HEALTHY = 0b11_0011_1111
 """831 = attitude, velocity (horizontal, vertical), position (horizontal relative and absolute,
 vertical absolute) and the predicted horizontal positions: what SITL reports once EKF3 uses GPS
 (measured)."""
-EKF_FLAGS_WAITING = EKF_ATTITUDE | EKF_VELOCITY_VERT | EKF_POS_VERT_ABS | EKF_CONST_POS_MODE
-"""165: before the estimator is ready (no horizontal position yet, constant-position mode)."""
+EKF_FLAGS_WAITING = (EKF_ATTITUDE | EKF_VELOCITY_HORIZ | EKF_VELOCITY_VERT | EKF_POS_VERT_ABS
+                     | EKF_CONST_POS_MODE)
+"""167: before the estimator has a horizontal position (constant-position mode), from a few
+seconds after boot until EKF3 uses GPS (measured on SITL)."""
 EKF_FLAGS_DEAD_RECKONING = (EKF_ATTITUDE | EKF_VELOCITY_HORIZ | EKF_VELOCITY_VERT
                             | EKF_POS_VERT_ABS | EKF_PRED_POS_HORIZ_REL)
 """A positioning dropout: the horizontal position is predicted, not measured."""
@@ -112,6 +114,7 @@ MSG_HEARTBEAT, MSG_SYS_STATUS, MSG_ATTITUDE = 0, 1, 30
 MSG_LOCAL_POSITION_NED, MSG_GLOBAL_POSITION_INT, MSG_GPS_GLOBAL_ORIGIN = 32, 33, 49
 MSG_BATTERY_STATUS, MSG_AUTOPILOT_VERSION, MSG_EKF_STATUS_REPORT = 147, 148, 193
 MSG_HOME_POSITION, MSG_EXTENDED_SYS_STATE = 242, 245
+MSG_RADIO_STATUS, MSG_RADIO, MSG_SETUP_SIGNING = 109, 166, 256
 STREAMABLE = (MSG_HEARTBEAT, MSG_SYS_STATUS, MSG_ATTITUDE, MSG_LOCAL_POSITION_NED,
               MSG_GLOBAL_POSITION_INT, MSG_GPS_GLOBAL_ORIGIN, MSG_BATTERY_STATUS,
               MSG_EKF_STATUS_REPORT, MSG_HOME_POSITION, MSG_EXTENDED_SYS_STATE)
@@ -120,6 +123,27 @@ REQUESTABLE = STREAMABLE + (MSG_AUTOPILOT_VERSION,)
 """REQUEST_MESSAGE accepts these; any other id is DENIED."""
 DEFAULT_INTERVAL_S = 0.25
 """SET_MESSAGE_INTERVAL with interval 0 ("default rate"): chosen, 4 Hz."""
+
+# --- MAVLink 2 signing (libraries/GCS_MAVLink/GCS_Signing.cpp, measured on SITL) --------------
+SIGNING_CHANNEL_TRUSTED = 0
+"""The channel (serial port) that accepts unsigned frames even with a key set: SERIAL0, taken
+to be USB (``accept_unsigned_callback``). Each channel signs with its number as link id
+(measured: 0, 1, 2 on SERIAL0, 1, 2)."""
+SIGNING_CHANNEL_FLIGHT = 1
+"""The channel of the flight link (SERIAL1)."""
+UNSIGNED_ACCEPTED = (MSG_RADIO_STATUS, MSG_RADIO)
+"""What every channel accepts unsigned once a key is set: radio modems inject these."""
+SIGNING_LOAD_AHEAD = 60 * 100 * 1000
+"""``load_signing_key``: the signing timestamp starts one minute past the stored one (10 µs
+units), so a reconnect cannot replay (measured: signed frames 58 s ahead of the wall clock just
+after SETUP_SIGNING)."""
+SIGNING_NEW_STREAM_LAG = 6000 * 1000
+"""A new stream (link id, system, component) is refused when its timestamp is more than a minute
+behind the vehicle's (``mavlink_signature_check``)."""
+SIGNING_EPOCH_UNIX_S = 1420070400
+"""2015-01-01: the origin of signing timestamps. With a GPS fix the vehicle raises its
+timestamp to the GPS time in whole seconds (``update_signing_timestamp``; measured: +300000
+per 3 s)."""
 
 # --- AUTOPILOT_VERSION ----------------------------------------------------------------------
 CAP_PARAM_FLOAT, CAP_MISSION_INT, CAP_COMMAND_INT = 2, 4, 8
@@ -266,3 +290,9 @@ class Refusal(str, Enum):
     """A COMMAND_LONG this virtual firmware does not implement."""
     STOPPED = "stopped"
     """Anything after an emergency stop (force disarm): the vehicle is down for good."""
+    UNSIGNED = "unsigned"
+    """An unsigned frame on a signed link other than SERIAL0 (RADIO_STATUS and RADIO excepted):
+    dropped unread, no answer (measured on SITL's SERIAL1)."""
+    BAD_SIGNATURE = "bad_signature"
+    """A frame signed with another key, or replaying a timestamp already seen, or starting a
+    stream more than a minute behind the vehicle's timestamp: dropped unread, no answer."""

@@ -10,10 +10,18 @@ It refuses what ArduCopter refuses, and counts each refusal with its reason
 :attr:`~VirtualAutopilot.refusals`). The life cycle, as measured on the SITL binary or read in
 ArduCopter's source (``../shared/sitl/README.md``):
 
-- boot: STABILIZE, disarmed, landed. The estimator is ready at ``estimator_start_s`` (simulated
-  time); until then arming fails with "Arm: Need Position Estimate" (the words SITL uses on an
-  arming attempt), and an armed vehicle cannot enter GUIDED, LOITER, RTL, BRAKE or SMART_RTL
-  (disarmed, any mode is accepted, as on SITL);
+- boot: STABILIZE, disarmed, landed. The estimator comes up in two stages, as EKF3 does on
+  SITL: at ``attitude_ready_s`` the attitude and the sensor checks pass (SITL: 20-30 s after
+  boot), at ``estimator_start_s`` the horizontal position (SITL: "EKF3 IMU0 is using GPS" at
+  about 40 s). Before the first, arming fails ("Arm: AHRS: EKF3 still initialising"); between
+  them arming works only in a mode that needs no position (STABILIZE, ALT_HOLD, GUIDED_NOGPS):
+  in GUIDED or LOITER it fails with "Arm: Need Position Estimate", and the SYS_STATUS pre-arm
+  bit follows the mode the vehicle is in (:meth:`VirtualAutopilot.prearm_ok`). An armed vehicle
+  cannot enter GUIDED, LOITER, RTL, BRAKE or SMART_RTL without the position (disarmed, any mode
+  is accepted, as on SITL);
+- MAVLink 2 signing: SETUP_SIGNING stores the key and its timestamp for the process lifetime
+  (ArduPilot keeps them in storage); an all-zero key with timestamp 0 turns signing off. The
+  server signs and checks the frames (:mod:`showctl.virtual.server`);
 - DO_SET_MODE (param1 with the custom-mode flag, param2 the mode) and ARM_DISARM are answered as
   ArduCopter does; home is set where the vehicle arms;
 - armed on the ground with no take-off for DISARM_DELAY s → it disarms itself;
@@ -86,7 +94,10 @@ class VirtualAutopilot:
             vehicle takes both kinds of setpoint, as ArduCopter does, and converts them.
         params: the vehicle's parameters (default :data:`~showctl.virtual.ardupilot.DEFAULT_PARAMS`).
         firmware: the firmware generation imitated (parameter names, AUTOPILOT_VERSION).
-        estimator_start_s: simulated time from which the estimator is ready (pre-arm passes).
+        estimator_start_s: simulated time from which the estimator has a horizontal position
+            (pre-arm passes in every mode).
+        attitude_ready_s: simulated time from which the attitude and sensor checks pass
+            (arming in STABILIZE, ALT_HOLD and GUIDED_NOGPS); None: ``estimator_start_s``.
         max_tilt_rad: tilt the vehicle's own position and velocity controllers may use.
         max_yaw_rate_radps: yaw rate its heading controller may use.
         land_detect_s: on the ground this long before the landing is detected (measured on
@@ -114,6 +125,7 @@ class VirtualAutopilot:
     velocity_lag_s: float = 0.3
     velocity_gain_rad_per_mps: float = 0.2
     takeoff_spool_s: float = 3.0
+    attitude_ready_s: float | None = None
     # --- state (read by the server and by tests) ---------------------------------------------
     custom_mode: int = ap.STABILIZE
     armed: bool = False
@@ -139,6 +151,10 @@ class VirtualAutopilot:
     refusal_counts: Counter = field(default_factory=Counter)
     statustexts: list[tuple[int, str]] = field(default_factory=list)
     """STATUSTEXT (severity, text) waiting to be sent; the server empties it."""
+    signing_key: bytes | None = None
+    """The MAVLink 2 signing key (32 bytes) set by SETUP_SIGNING; None: signing off."""
+    signing_key_timestamp: int = 0
+    """The timestamp stored with the key (10 µs units since 2015-01-01)."""
     _yaw_now: float = 0.0
     _on_ground: bool = True
     _t_last_s: float = -math.inf
@@ -182,8 +198,21 @@ class VirtualAutopilot:
         return sum(1 for r in self.refusals if r.what.startswith("SET_"))
 
     def estimator_ready(self, t_s: float) -> bool:
-        """Pre-arm passes: the estimator has started and the position is measured."""
+        """The estimator has a horizontal position, and it is measured (no dropout)."""
         return t_s >= self.estimator_start_s and self.position_ok
+
+    def attitude_ready(self, t_s: float) -> bool:
+        """The attitude estimate and the sensor checks pass (arming needs at least this)."""
+        start = self.estimator_start_s if self.attitude_ready_s is None else self.attitude_ready_s
+        return t_s >= min(start, self.estimator_start_s)
+
+    def prearm_ok(self, t_s: float, mode: int | None = None) -> bool:
+        """The pre-arm checks pass for ``mode`` (default: the current one): the SYS_STATUS bit.
+        A mode that needs a position needs the estimator's (``Mode::requires_GPS``)."""
+        mode = self.custom_mode if mode is None else mode
+        if not self.attitude_ready(t_s):
+            return False
+        return mode not in ap.NEEDS_POSITION or self.estimator_ready(t_s)
 
     def refused(self, reason: Refusal | None = None) -> int:
         """How many inputs were refused (for ``reason``, or all)."""
@@ -213,6 +242,25 @@ class VirtualAutopilot:
         self.target_s = t_s
 
     # --- inputs -------------------------------------------------------------------------------
+    def setup_signing(self, t_s: float, key: bytes, initial_timestamp: int) -> bool:
+        """SETUP_SIGNING arrived (``GCS_MAVLINK::handle_setup_signing``): store the key and its
+        timestamp. An all-zero key with timestamp 0 turns signing off; an all-zero key with any
+        other timestamp is a key like another (measured on SITL).
+
+        Returns:
+            True when the vehicle signs from now on.
+        """
+        key = bytes(key)[:32].ljust(32, b"\0")
+        if not any(key) and int(initial_timestamp) == 0:
+            self.signing_key = None
+            self.signing_key_timestamp = 0
+            self._event(t_s, "signing off")
+            return False
+        self.signing_key = key
+        self.signing_key_timestamp = int(initial_timestamp)
+        self._event(t_s, "signing key set")
+        return True
+
     def gcs_heartbeat(self, t_s: float, system_id: int | None = None) -> None:
         """A HEARTBEAT from a ground station. Only MAV_GCS_SYSID's counts for the failsafe
         (``sysid_mygcs_seen``); ``None`` means "from that station" (tests)."""
@@ -376,13 +424,14 @@ class VirtualAutopilot:
             if self.armed:
                 return ap.MAV_RESULT_ACCEPTED
             forced = abs(p[1] - ap.FORCE_ARM_MAGIC) < 0.5
-            if not forced and not self.estimator_ready(t_s):
-                text = "Arm: Need Position Estimate"
+            if not forced and not self.prearm_ok(t_s):
+                text = ("Arm: Need Position Estimate" if self.attitude_ready(t_s)
+                        else "Arm: AHRS: EKF3 still initialising")  # SITL's words
                 self._text(ap.MAV_SEVERITY_CRITICAL, text)
                 self._refuse(t_s, what, Refusal.ESTIMATOR_NOT_READY, text)
                 return ap.MAV_RESULT_FAILED
             if not forced and self.custom_mode not in ap.ARMABLE:
-                text = "Arm: Mode not armable"
+                text = f"Arm: {self.mode_name()} mode not armable"  # as SITL says it
                 self._text(ap.MAV_SEVERITY_CRITICAL, text)
                 self._refuse(t_s, what, Refusal.MODE_NOT_ARMABLE, text)
                 return ap.MAV_RESULT_FAILED
@@ -417,7 +466,7 @@ class VirtualAutopilot:
     def set_mode(self, t_s: float, mode: int, what: str = "set_mode") -> bool:
         """Enter ``mode`` as ArduCopter's ``set_mode`` does; False when it refuses."""
         if mode not in ap.MODE_NAMES or mode == ap.AUTO:
-            self._text(ap.MAV_SEVERITY_WARNING, f"Mode change to {mode} failed: unknown mode")
+            self._text(ap.MAV_SEVERITY_WARNING, f"No such mode {mode}")  # SITL's words
             self._refuse(t_s, what, Refusal.UNKNOWN_MODE, f"mode {mode}")
             return False
         # Copter::set_mode: disarmed, any mode may be entered (the arming checks judge it later)

@@ -40,13 +40,33 @@ PARAM_REQUEST_LIST / PARAM_SET answered with PARAM_VALUE (unknown names get noth
 VISION_POSITION_ESTIMATE (recorded, not fused). Refusals are the autopilot's
 (:attr:`VirtualAutopilot.refusal_counts`); its STATUSTEXTs are sent.
 
+Two links per vehicle, as ArduPilot's serial ports: the flight link (SERIAL1, above) and, with
+``setup_port``, a trusted setup link playing SERIAL0: the vehicle is a UDP client of
+``HOST:setup_port+i`` (as SITL's ``--serial0 udpclient:``), so a ground station listens there
+(``udpin:HOST:setup_port+i``, :attr:`VirtualDrones.setup_connections`). Each link has its own
+streams and answers on itself; HEARTBEAT and STATUSTEXT go out on both.
+
+MAVLink 2 signing, as ArduPilot (``GCS_Signing.cpp``, measured on SITL): before a key is set
+every frame is accepted on every link, SETUP_SIGNING included. SETUP_SIGNING (for this system)
+stores the key and its timestamp; from then on the vehicle signs every frame on every link (link
+id = the channel: 0 setup, 1 flight), starting one minute past the stored timestamp and raised to
+the GPS time in whole seconds (the virtual GPS has a fix from boot: ``unix_clock``). The setup
+link accepts anything; the flight link drops unsigned frames (RADIO_STATUS and RADIO excepted)
+and frames that fail the signature check, unread and unanswered, each counted as a refusal
+(:attr:`Refusal.UNSIGNED`, :attr:`Refusal.BAD_SIGNATURE`). The check is the C library's
+(``mavlink_signature_check``): the signature first, then the timestamp against the stream's
+(link id, system, component) last one, so a frame with a wrong key changes nothing. An
+all-zero key with timestamp 0 turns signing off.
+
 Time: ``clock()`` (injected; default ``time.monotonic``); the simulation runs at ``clock() − start``.
 Run it in a thread (:meth:`start` / :meth:`stop`) or step it yourself (:meth:`serve_once`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import struct
 import threading
 import time
 from collections import Counter
@@ -70,15 +90,33 @@ DEFAULT_ORIGIN_LLA = (-35.363261, 149.165230, 584.0)
 
 
 @dataclass
+class _Port:
+    """One MAVLink link of a vehicle (an ArduPilot channel), with its own streams.
+
+    ``channel`` 1 is the flight link (SERIAL1), 0 the trusted setup link (SERIAL0: it accepts
+    unsigned frames even with a key set)."""
+
+    conn: Any
+    channel: int
+    streams: dict[int, _Due] = field(default_factory=dict)
+    once: set[int] = field(default_factory=set)
+    sig_failure: str = ""
+    """Why the last signed frame failed its check (for the refusal's detail)."""
+
+    @property
+    def name(self) -> str:
+        return f"SERIAL{self.channel}"
+
+
+@dataclass
 class _Vehicle:
     index: int
     system_id: int
-    conn: Any
+    ports: list[_Port]
+    """The flight link first, then the setup link (when the server has one)."""
     autopilot: VirtualAutopilot
     boot_offset_s: float
     origin_enu_m: np.ndarray
-    streams: dict[int, _Due] = field(default_factory=dict)
-    once: set[int] = field(default_factory=set)
     vision_count: int = 0
     last_vision_enu: np.ndarray = field(default_factory=lambda: np.full(4, math.nan))
     last_vision_usec: int = -1
@@ -86,6 +124,54 @@ class _Vehicle:
     sent_lpn: int = 0
     sent: Counter = field(default_factory=Counter)
     silent: bool = False
+
+    @property
+    def conn(self) -> Any:
+        """The flight link's connection."""
+        return self.ports[0].conn
+
+    @property
+    def streams(self) -> dict[int, _Due]:
+        """The flight link's streams."""
+        return self.ports[0].streams
+
+
+def _signature_check(port: _Port) -> Callable[[bytearray, int, int], bool]:
+    """ArduPilot's ``mavlink_signature_check`` for ``port``'s pymavlink parser.
+
+    pymavlink records a frame's timestamp for its stream before it compares the signature, so
+    one frame with a wrong key and a far-future timestamp would lock the real sender out; the
+    C library (the firmware's) compares the signature first. Same tests otherwise: a new stream
+    more than a minute behind the vehicle's timestamp is refused, a known one must increase.
+    """
+    def check(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        signing = port.conn.mav.signing
+        digest = hashlib.sha256(bytes(signing.secret_key) + bytes(msgbuf[:-6])).digest()[:6]
+        if digest != bytes(msgbuf[-6:]):
+            port.sig_failure = "signed with another key"
+            return False
+        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], src_system, src_component)
+        last = signing.stream_timestamps.get(stream)
+        if last is None and timestamp + ap.SIGNING_NEW_STREAM_LAG < signing.timestamp:
+            port.sig_failure = "a new stream more than a minute behind the vehicle's timestamp"
+            return False
+        if last is not None and timestamp <= last:
+            port.sig_failure = "a timestamp already seen (replay)"
+            return False
+        signing.stream_timestamps[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+    return check
+
+
+def _accept_unsigned(channel: int) -> Callable[[Any, int], bool]:
+    """ArduPilot's ``accept_unsigned_callback`` for one channel."""
+    if channel == ap.SIGNING_CHANNEL_TRUSTED:
+        return lambda mav, msg_id: True
+    return lambda mav, msg_id: int(msg_id) in ap.UNSIGNED_ACCEPTED
 
 
 class _Due:
@@ -134,6 +220,14 @@ class VirtualDrones:
         origin_lla: the show origin (latitude °, longitude °, altitude m AMSL).
         ekf_origin: ``"shared"`` (every vehicle's EKF origin is the show origin) or
             ``"per_vehicle"`` (each vehicle's is its home).
+        attitude_ready_s: simulated time at which the attitude and sensor checks pass (arming
+            in modes that need no position; SITL: 20-30 s, its position at about 40 s); None:
+            ``estimator_start_s``.
+        setup_port: with a port, each vehicle also has a trusted setup link playing SERIAL0:
+            it sends to ``host:setup_port + i`` (listen there: :attr:`setup_connections`).
+            None (default): the flight link only.
+        unix_clock: wall clock (Unix seconds) for the vehicles' GPS time, which raises their
+            signing timestamps.
     """
 
     def __init__(
@@ -160,6 +254,9 @@ class VirtualDrones:
         streams_on_boot: bool = False,
         origin_lla: tuple[float, float, float] = DEFAULT_ORIGIN_LLA,
         ekf_origin: Literal["shared", "per_vehicle"] = "shared",
+        attitude_ready_s: float | None = None,
+        setup_port: int | None = None,
+        unix_clock: Callable[[], float] = time.time,
     ) -> None:
         if count < 1:
             raise ConfigError(f"--count must be ≥ 1, got {count}")
@@ -173,6 +270,13 @@ class VirtualDrones:
             raise ConfigError(f"unknown ekf_origin {ekf_origin!r}", hint="use shared or per_vehicle")
         if not (math.isfinite(estimator_start_s) and estimator_start_s >= 0):
             raise ConfigError(f"estimator_start_s must be ≥ 0, got {estimator_start_s}")
+        if attitude_ready_s is not None and not (math.isfinite(attitude_ready_s) and attitude_ready_s >= 0):
+            raise ConfigError(f"attitude_ready_s must be ≥ 0, got {attitude_ready_s}")
+        if setup_port is not None:
+            if not (0 < setup_port and setup_port + count - 1 < 65536):
+                raise ConfigError(f"setup ports {setup_port}…{setup_port + count - 1} out of range")
+            if setup_port < port + count and port < setup_port + count:
+                raise ConfigError(f"setup ports {setup_port}… overlap the flight ports {port}…{port + count - 1}")
         self.profile = load_profile(profile) if isinstance(profile, str) else profile
         homes = (np.column_stack([np.arange(count) * 1.5, np.zeros(count), np.zeros(count)])
                  if homes_m is None else np.asarray(homes_m, dtype=float))
@@ -180,6 +284,8 @@ class VirtualDrones:
                             physics_rate_hz=physics_rate_hz, initial_yaw_rad=initial_yaw_rad,
                             names=[f"v{i:02d}" for i in range(count)])
         self.count, self.port, self.host = count, port, host
+        self.setup_port = setup_port
+        self.unix_clock = unix_clock
         self.homes_m = homes.copy()
         self.clock = clock
         self.firmware: ap.Firmware = firmware
@@ -202,21 +308,26 @@ class VirtualDrones:
         try:
             for i in range(count):
                 sysid = first_system_id + i
-                conn = open_connection(f"udpin:{host}:{port + i}", sysid, 1)
+                ports = [_Port(self._open(f"udpin:{host}:{port + i}", sysid), ap.SIGNING_CHANNEL_FLIGHT)]
+                if setup_port is not None:
+                    ports.append(_Port(self._open(f"udpout:{host}:{setup_port + i}", sysid),
+                                       ap.SIGNING_CHANNEL_TRUSTED))
                 p = dict(base_params)
                 p[ap.sysid_param(firmware)] = float(sysid)
                 pilot = VirtualAutopilot(
                     command_mode=self.profile.command_mode, params=p, firmware=firmware,
                     estimator_start_s=float(estimator_start_s),
+                    attitude_ready_s=None if attitude_ready_s is None else float(attitude_ready_s),
                     max_tilt_rad=min(self.profile.max_tilt_rad, math.radians(15)),
                     max_yaw_rate_radps=self.profile.max_yaw_rate_radps)
                 origin = homes[i].copy() if ekf_origin == "per_vehicle" else np.zeros(3)
-                v = _Vehicle(i, sysid, conn, pilot, boot_offset_s=7.0 + 1.3 * i, origin_enu_m=origin)
-                v.streams[ap.MSG_HEARTBEAT] = _Due(self.heartbeat_rate_hz)
+                v = _Vehicle(i, sysid, ports, pilot, boot_offset_s=7.0 + 1.3 * i, origin_enu_m=origin)
+                self.vehicles.append(v)
+                for port_ in ports:
+                    port_.streams[ap.MSG_HEARTBEAT] = _Due(self.heartbeat_rate_hz)
                 if streams_on_boot:
                     for msg_id, rate in self._boot_rates.items():
                         v.streams[msg_id] = _Due(rate)
-                self.vehicles.append(v)
         except FleetError:
             self.close()
             raise
@@ -227,6 +338,28 @@ class VirtualDrones:
         self._thread: threading.Thread | None = None
         self._closed = False
         self.loops = 0
+
+    @staticmethod
+    def _open(connection: str, system_id: int) -> Any:
+        """One vehicle-side link; robust parsing turns garbage and refused signatures into
+        BAD_DATA instead of exceptions (the server counts the refused ones)."""
+        conn = open_connection(connection, system_id, 1)
+        conn.mav.robust_parsing = True
+        return conn
+
+    @property
+    def connections(self) -> list[str]:
+        """The ground side of each vehicle's flight link (``udpout:HOST:PORT+i``)."""
+        return [f"udpout:{self.host}:{self.port + i}" for i in range(self.count)]
+
+    @property
+    def setup_connections(self) -> list[str]:
+        """The ground side of each vehicle's setup link (SERIAL0, ``udpin:HOST:SETUP_PORT+i``),
+        where keys are provisioned (:func:`showctl.fleet.signing.provision`); empty without
+        ``setup_port``."""
+        if self.setup_port is None:
+            return []
+        return [f"udpin:{self.host}:{self.setup_port + i}" for i in range(self.count)]
 
     # --- lifecycle -----------------------------------------------------------------------------
     @property
@@ -257,10 +390,11 @@ class VirtualDrones:
             return
         self._closed = True
         for v in self.vehicles:
-            try:
-                v.conn.close()
-            except OSError:
-                pass
+            for port_ in v.ports:
+                try:
+                    port_.conn.close()
+                except OSError:
+                    pass
 
     def __enter__(self) -> VirtualDrones:
         return self.start()
@@ -343,9 +477,14 @@ class VirtualDrones:
             t = max(self.t_s, self.sim.t_s)
             st = self.sim.read_state(t)
             est_p, est_v, fresh = self._estimate(t, st)
+            gps_unix_s = self.unix_clock()
             for v in self.vehicles:
                 v.autopilot.position_ok = bool(fresh[v.index])
-                self._receive(v, t, float(st.true_pose[v.index, 3]), bool(st.on_ground[v.index]))
+                for port_ in v.ports:
+                    self._receive(v, port_, t, float(st.true_pose[v.index, 3]),
+                                  bool(st.on_ground[v.index]))
+                if v.autopilot.signing_key is not None:
+                    self._gps_signing_time(v, gps_unix_s)
             cmds = np.array([
                 v.autopilot.sim_command(t, float(est_p[v.index, 2]), est_v[v.index, :3],
                                         float(st.true_pose[v.index, 3]), bool(st.on_ground[v.index]),
@@ -368,26 +507,66 @@ class VirtualDrones:
         pos = np.where(np.isfinite(pos), pos, st.true_pose[:, :3])
         return pos, vel, age <= self.vision_timeout_s
 
-    def _receive(self, v: _Vehicle, t: float, yaw_now: float, on_ground: bool) -> None:
+    def _receive(self, v: _Vehicle, port: _Port, t: float, yaw_now: float, on_ground: bool) -> None:
         for _ in range(200):  # bounded drain per service step
             try:
-                msg = v.conn.recv_msg()
+                msg = port.conn.recv_msg()
             except (OSError, ValueError):
                 return
             if msg is None:
                 return
             kind = msg.get_type()
             if kind == "BAD_DATA":
+                if getattr(msg, "reason", "") == "Invalid signature":
+                    self._refuse_frame(v, port, t, msg.data)
                 continue
             v.received += 1
-            self._handle(v, msg, kind, t, yaw_now, on_ground)
+            self._handle(v, port, msg, kind, t, yaw_now, on_ground)
+
+    def _refuse_frame(self, v: _Vehicle, port: _Port, t: float, frame: bytes) -> None:
+        """A frame the signing check dropped: count it with its message name and the link."""
+        frame = bytes(frame)
+        signed = len(frame) > 9 and frame[0] == 0xFD and bool(frame[2] & 1)
+        if frame[:1] == b"\xfd" and len(frame) > 9:
+            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+        else:
+            msg_id = frame[5] if len(frame) > 5 else -1
+        cls = mavutil_module().mavlink.mavlink_map.get(msg_id)
+        what = cls.msgname if cls is not None else f"message {msg_id}"
+        if signed:
+            reason, detail = ap.Refusal.BAD_SIGNATURE, f"{port.name}: {port.sig_failure}"
+        else:
+            reason, detail = ap.Refusal.UNSIGNED, f"{port.name}: unsigned on a signed link"
+        v.autopilot._refuse(t, what, reason, detail)
+
+    def _apply_signing(self, v: _Vehicle) -> None:
+        """Every link of ``v`` signs (or stops signing) with the autopilot's key."""
+        key = v.autopilot.signing_key
+        for port in v.ports:
+            if key is None:
+                port.conn.disable_signing()
+                continue
+            port.conn.setup_signing(key, sign_outgoing=True,
+                                    allow_unsigned_callback=_accept_unsigned(port.channel),
+                                    initial_timestamp=v.autopilot.signing_key_timestamp
+                                    + ap.SIGNING_LOAD_AHEAD, link_id=port.channel)
+            port.conn.mav.check_signature = _signature_check(port)
+
+    def _gps_signing_time(self, v: _Vehicle, unix_s: float) -> None:
+        """``update_signing_timestamp``: the signing timestamp is at least the GPS time, in whole
+        seconds."""
+        gps = max(0, int(unix_s) - ap.SIGNING_EPOCH_UNIX_S) * 100_000
+        for port in v.ports:
+            signing = port.conn.mav.signing
+            if signing.secret_key is not None and gps > signing.timestamp:
+                signing.timestamp = gps
 
     def _for_me(self, v: _Vehicle, msg: Any) -> bool:
         return getattr(msg, "target_system", v.system_id) in (0, v.system_id)
 
-    def _handle(self, v: _Vehicle, msg: Any, kind: str, t: float, yaw_now: float,
+    def _handle(self, v: _Vehicle, port: _Port, msg: Any, kind: str, t: float, yaw_now: float,
                 on_ground: bool) -> None:
-        pilot, mav = v.autopilot, v.conn.mav
+        pilot, mav = v.autopilot, port.conn.mav
         if kind == "HEARTBEAT":  # any type: ArduPilot watches the system id (MAV_GCS_SYSID)
             pilot.gcs_heartbeat(t, msg.get_srcSystem())
         elif kind == "SET_ATTITUDE_TARGET" and self._for_me(v, msg):
@@ -403,14 +582,18 @@ class VirtualDrones:
                       msg.param7)
             command = int(msg.command)
             if command in (ap.MAV_CMD_SET_MESSAGE_INTERVAL, ap.MAV_CMD_REQUEST_MESSAGE):
-                result = self._message_command(v, t, command, params)
+                result = self._message_command(v, port, t, command, params)
             else:
                 result = pilot.command_long(t, command, params, on_ground)
             if not v.silent:
                 mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(),
                                      msg.get_srcComponent())
         elif kind in ("PARAM_REQUEST_READ", "PARAM_SET", "PARAM_REQUEST_LIST") and self._for_me(v, msg):
-            self._param(v, msg, kind)
+            self._param(v, port, msg, kind)
+        elif kind == "SETUP_SIGNING" and self._for_me(v, msg):
+            # it reached us: unsigned before a key is set, or through the link's signing rules
+            pilot.setup_signing(t, bytes(msg.secret_key), int(msg.initial_timestamp))
+            self._apply_signing(v)
         elif kind == "VISION_POSITION_ESTIMATE":
             v.vision_count += 1
             # NED → ENU: (x, y, z) = (y_ned, x_ned, −z_ned), ψ = π/2 − ψ_NED
@@ -418,8 +601,8 @@ class VirtualDrones:
                                           math.remainder(math.pi / 2 - msg.yaw, 2 * math.pi)])
             v.last_vision_usec = int(msg.usec)
 
-    def _param(self, v: _Vehicle, msg: Any, kind: str) -> None:
-        pilot, mav = v.autopilot, v.conn.mav
+    def _param(self, v: _Vehicle, port: _Port, msg: Any, kind: str) -> None:
+        pilot, mav = v.autopilot, port.conn.mav
         names = sorted(pilot.params)
         if kind == "PARAM_REQUEST_LIST":
             wanted = names
@@ -437,8 +620,10 @@ class VirtualDrones:
             mav.param_value_send(name.encode("ascii"), float(pilot.params[name]),
                                  MAV_PARAM_TYPE_REAL32, len(names), names.index(name))
 
-    def _message_command(self, v: _Vehicle, t: float, command: int, p: tuple[float, ...]) -> int:
-        """SET_MESSAGE_INTERVAL / REQUEST_MESSAGE → MAV_RESULT (the server owns the streams)."""
+    def _message_command(self, v: _Vehicle, port: _Port, t: float, command: int,
+                         p: tuple[float, ...]) -> int:
+        """SET_MESSAGE_INTERVAL / REQUEST_MESSAGE → MAV_RESULT (the server owns the streams, one
+        set per link)."""
         msg_id = int(round(p[0]))
         pilot = v.autopilot
         what = f"COMMAND_LONG {command}"
@@ -446,7 +631,7 @@ class VirtualDrones:
             if msg_id not in ap.REQUESTABLE:
                 pilot._refuse(t, what, ap.Refusal.UNKNOWN_MESSAGE_ID, f"message {msg_id}")
                 return ap.MAV_RESULT_FAILED
-            v.once.add(msg_id)
+            port.once.add(msg_id)
             return ap.MAV_RESULT_ACCEPTED
         if msg_id not in ap.STREAMABLE:
             pilot._refuse(t, what, ap.Refusal.UNKNOWN_MESSAGE_ID, f"message {msg_id}")
@@ -454,35 +639,37 @@ class VirtualDrones:
             return ap.MAV_RESULT_DENIED
         interval_us = float(p[1])
         if interval_us < 0:
-            v.streams.pop(msg_id, None)
+            port.streams.pop(msg_id, None)
         else:
             period_s = interval_us / 1e6 if interval_us > 0 else ap.DEFAULT_INTERVAL_S
-            v.streams[msg_id] = _Due(1.0 / max(period_s, 1e-3))
+            port.streams[msg_id] = _Due(1.0 / max(period_s, 1e-3))
         return ap.MAV_RESULT_ACCEPTED
 
     def _transmit(self, t: float, st: Any, est_p: np.ndarray, est_v: np.ndarray,
                   fresh: np.ndarray) -> None:
         self._lla_now = None  # every vehicle's geodetic position, computed once when first needed
         for v in self.vehicles:
-            due = {m for m, sched in v.streams.items() if sched.due(t)} | v.once
-            v.once = set()
             pilot = v.autopilot
             texts, pilot.statustexts = pilot.statustexts, []
-            if v.silent:
-                continue
-            mav = v.conn.mav
-            for severity, text in texts:
-                mav.statustext_send(severity, text.encode("ascii", "replace")[:50])
-            for msg_id in sorted(due):
-                if self._send(v, msg_id, t, st, est_p, est_v, fresh):
-                    v.sent[msg_id] += 1
+            for port in v.ports:
+                due = {m for m, sched in port.streams.items() if sched.due(t)} | port.once
+                port.once = set()
+                if v.silent:
+                    continue
+                mav = port.conn.mav
+                for severity, text in texts:
+                    mav.statustext_send(severity, text.encode("ascii", "replace")[:50])
+                for msg_id in sorted(due):
+                    if self._send(v, mav, msg_id, t, st, est_p, est_v, fresh) and port is v.ports[0]:
+                        v.sent[msg_id] += 1
 
-    def _send(self, v: _Vehicle, msg_id: int, t: float, st: Any, est_p: np.ndarray,
+    def _send(self, v: _Vehicle, mav: Any, msg_id: int, t: float, st: Any, est_p: np.ndarray,
               est_v: np.ndarray, fresh: np.ndarray) -> bool:
-        """Send one message; False when there is nothing to send yet (e.g. no origin)."""
-        i, pilot, mav = v.index, v.autopilot, v.conn.mav
+        """Send one message on the link of ``mav``; False when there is nothing to send yet
+        (e.g. no origin)."""
+        i, pilot = v.index, v.autopilot
         boot_ms = int(round((t + v.boot_offset_s) * 1000.0))
-        ready = pilot.estimator_ready(t)
+        prearm = pilot.prearm_ok(t)
         started = t >= pilot.estimator_start_s
         if msg_id == ap.MSG_HEARTBEAT:
             # 89 disarmed, 217 armed, whatever the mode (measured on SITL)
@@ -503,7 +690,8 @@ class VirtualDrones:
             vel = est_v[i, :3]
             mav.local_position_ned_send(boot_ms, float(p[1]), float(p[0]), float(-p[2]),
                                         float(vel[1]), float(vel[0]), float(-vel[2]))
-            v.sent_lpn += 1
+            if mav is v.conn.mav:
+                v.sent_lpn += 1
         elif msg_id == ap.MSG_ATTITUDE:
             phys = self.sim.state
             tilt_fwd, tilt_left = float(phys.tilt_rad[i][0]), float(phys.tilt_rad[i][1])
@@ -560,7 +748,7 @@ class VirtualDrones:
                 mav.battery_status_send(0, 0, 0, 32767, [65535] * 10, -1, -1, -1, pct)
             else:
                 health = ap.SENSORS_PRESENT & ~ap.SENSOR_PREARM_CHECK
-                if ready:
+                if prearm:  # the checks for the mode the vehicle is in
                     health |= ap.SENSOR_PREARM_CHECK
                 if not started:
                     health &= ~(ap.SENSOR_GPS | ap.SENSOR_AHRS)
@@ -576,12 +764,16 @@ class VirtualDrones:
 
 def fleet_yaml(count: int, port: int, command_mode: str = "attitude", profile: str = "bebop2",
                first_system_id: int = 1, host: str = "127.0.0.1",
-               localization: str = "vehicle", names: Sequence[str] | None = None) -> str:
-    """The FLEET.yaml text that reaches a :class:`VirtualDrones` server."""
+               localization: str = "vehicle", names: Sequence[str] | None = None,
+               setup_port: int | None = None) -> str:
+    """The FLEET.yaml text that reaches a :class:`VirtualDrones` server (with ``setup_port``,
+    each drone's ``setup_connection`` too)."""
     names = list(names) if names is not None else [f"v{i:02d}" for i in range(count)]
     lines = ["backend: mavlink", "drones:"]
     for i in range(count):
         lines += [f"  - name: {names[i]}", f"    connection: udpout:{host}:{port + i}",
                   f"    system_id: {first_system_id + i}", f"    command_mode: {command_mode}",
                   f"    profile: {profile}", f"    localization: {localization}"]
+        if setup_port is not None:
+            lines.append(f"    setup_connection: udpin:{host}:{setup_port + i}")
     return "\n".join(lines) + "\n"

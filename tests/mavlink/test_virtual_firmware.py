@@ -39,7 +39,7 @@ class Rig:
     """One virtual autopilot flying one simulated airframe, stepped on the simulated clock."""
 
     def __init__(self, profile: str = "bebop2", estimator_start_s: float = 0.5,
-                 **params: float) -> None:
+                 attitude_ready_s: float | None = None, **params: float) -> None:
         prof = load_profile(profile)
         self.sim = SimFleet(np.zeros((1, 3)), prof, "ideal", physics_rate_hz=100.0)
         p = ap.params_for("4.7")
@@ -47,7 +47,8 @@ class Rig:
         p["WPNAV_SPEED_DN"] = prof.max_descent_speed_mps * 100.0
         p.update(params)
         self.ap = VirtualAutopilot(command_mode=prof.command_mode, params=p,
-                                   estimator_start_s=estimator_start_s)
+                                   estimator_start_s=estimator_start_s,
+                                   attitude_ready_s=attitude_ready_s)
         self.t = 0.0
         self.last_cmd = np.zeros(4)
         self.history: list[tuple[float, int, bool, int, float]] = []
@@ -149,12 +150,43 @@ def test_arming_before_the_estimator_is_ready_fails_with_a_prearm_text() -> None
     assert r.ap.armed
 
 
-def test_a_positioning_dropout_fails_prearm_too() -> None:
+def test_a_positioning_dropout_fails_prearm_in_a_mode_that_needs_a_position() -> None:
     r = Rig()
     r.ready()
     r.ap.position_ok = False  # what the server sets while the feed is older than vision_timeout_s
+    assert r.mode(ap.GUIDED) == ap.MAV_RESULT_ACCEPTED
+    assert not r.ap.prearm_ok(r.t)
     assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_FAILED
     assert r.ap.refused(Refusal.ESTIMATOR_NOT_READY) == 1
+    assert r.mode(ap.STABILIZE) == ap.MAV_RESULT_ACCEPTED  # no position needed (as SITL)
+    assert r.ap.prearm_ok(r.t)
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_ACCEPTED
+
+
+def test_attitude_before_position_arms_only_where_no_position_is_needed() -> None:
+    """SITL: the pre-arm bit is set in STABILIZE at 20-30 s, EKF3 uses GPS at ~40 s; between
+    them STABILIZE and GUIDED_NOGPS arm, GUIDED and LOITER fail "Arm: Need Position Estimate",
+    and an armed vehicle cannot enter GUIDED (measured)."""
+    r = Rig(estimator_start_s=4.0, attitude_ready_s=2.0)
+    r.run(1.0)
+    assert not r.ap.prearm_ok(r.t)
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_FAILED
+    assert r.ap.statustexts[-1][1] == "Arm: AHRS: EKF3 still initialising"
+    r.run(1.5)
+    assert r.ap.prearm_ok(r.t) and not r.ap.prearm_ok(r.t, ap.GUIDED)
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_ACCEPTED
+    assert r.mode(ap.GUIDED) == ap.MAV_RESULT_FAILED
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *DISARM) == ap.MAV_RESULT_ACCEPTED
+    for mode in (ap.GUIDED, ap.LOITER):
+        assert r.mode(mode) == ap.MAV_RESULT_ACCEPTED  # disarmed: any mode
+        assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_FAILED
+        assert r.ap.statustexts[-1][1] == "Arm: Need Position Estimate"
+    assert r.mode(ap.GUIDED_NOGPS) == ap.MAV_RESULT_ACCEPTED
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_ACCEPTED
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *DISARM) == ap.MAV_RESULT_ACCEPTED
+    r.run(1.6)
+    assert r.mode(ap.GUIDED) == ap.MAV_RESULT_ACCEPTED and r.ap.prearm_ok(r.t)
+    assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_ACCEPTED
 
 
 def test_force_arm_skips_the_prearm_checks() -> None:
