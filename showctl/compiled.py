@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import gzip
 import hashlib
+import io
 import json
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,9 @@ from showctl.trajectory import Trajectory, TrajectorySet
 
 FORMAT_NAME = "showctl.compiled"
 FORMAT_VERSION = 1
+
+MAX_SHOWC_BYTES = 1024 * 2**20
+"""Largest uncompressed ``.showc`` read (a 10,000-drone, 30-minute show is far below)."""
 
 
 @dataclass(frozen=True)
@@ -129,12 +134,21 @@ class CompiledShow:
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
-    def save(self, path: str | Path) -> Path:
-        """Write the show as gzip-compressed JSON (``.showc``)."""
-        path = Path(path)
+    def to_bytes(self) -> bytes:
+        """The ``.showc`` file's bytes: gzip-compressed JSON of :meth:`to_dict`."""
         data = json.dumps(self.to_dict(), separators=(",", ":")).encode()
-        path.write_bytes(gzip.compress(data, mtime=0))
-        return path
+        return gzip.compress(data, mtime=0)
+
+    def save(self, path: str | Path, *, overwrite: bool = True) -> Path:
+        """Write the show as gzip-compressed JSON (``.showc``), atomically (a reader never sees
+        half a file; see :func:`showctl.outputs.write_atomic`).
+
+        Args:
+            overwrite: replace an existing file; False refuses one (OutputError).
+        """
+        from showctl.outputs import write_atomic
+
+        return write_atomic(path, self.to_bytes(), replace=overwrite)
 
     @staticmethod
     def from_dict(data: dict[str, Any], file: str = "<compiled>") -> CompiledShow:
@@ -170,11 +184,21 @@ class CompiledShow:
     @staticmethod
     def load(path: str | Path) -> CompiledShow:
         path = Path(path)
+        hint = "recompile it from its YAML source with `showctl compile SHOW.yaml --out FILE.showc`"
         try:
             raw = path.read_bytes()
             if raw[:2] == b"\x1f\x8b":
-                raw = gzip.decompress(raw)
+                with gzip.GzipFile(fileobj=io.BytesIO(raw)) as gz:
+                    raw = gz.read(MAX_SHOWC_BYTES + 1)  # read one byte past the limit: a bomb stops here
+                if len(raw) > MAX_SHOWC_BYTES:
+                    raise ShowError(f"compiled show expands beyond {MAX_SHOWC_BYTES} bytes", file=str(path), hint=hint)
             data = json.loads(raw)
-        except (OSError, ValueError, EOFError) as exc:
-            raise ShowError(f"cannot read compiled show: {exc}", file=str(path)) from None
+        except ShowError:
+            raise
+        except (OSError, ValueError, EOFError, zlib.error) as exc:  # zlib.error: a damaged deflate stream
+            raise ShowError(f"cannot read compiled show: {exc}", file=str(path), hint=hint) from None
+        except RecursionError:
+            raise ShowError("cannot read compiled show: nested too deeply", file=str(path), hint=hint) from None
+        if not isinstance(data, dict):
+            raise ShowError("not a showctl compiled show (not a JSON object)", file=str(path), hint=hint)
         return CompiledShow.from_dict(data, file=str(path))

@@ -26,14 +26,36 @@ def schema() -> None:
     typer.echo(json.dumps(data, indent=2))
 
 
-def _export(show, kind: str, target: Optional[Path], show_path: Path) -> list[Path]:  # type: ignore[no-untyped-def]
-    if kind == "skyc":
-        from showctl.formats.skyc import write_skyc
+def _profile_file(profile: str | None) -> Path | None:
+    """A ``--profile`` that names a file (an input of the command), else None."""
+    if profile is None:
+        return None
+    path = Path(profile)
+    return path if path.suffix.lower() in (".yaml", ".yml") else None
 
-        return [write_skyc(show, target or show_path.with_suffix(".skyc"))]
+
+def _plan_export(kind: str, target: Optional[Path], show_path: Path, inputs: list[Path | None],
+                 overwrite: bool):  # type: ignore[no-untyped-def]
+    """Where ``--export`` writes: ``--export-out``, else ``SHOW.skyc`` / ``SHOW_crazyswarm/``
+    beside the show (a default name: a free one is taken when that exists)."""
+    from showctl.outputs import plan_output
+
+    if kind == "skyc":
+        return plan_output(target, show_path.with_suffix(".skyc"), inputs=inputs, overwrite=overwrite)
+    return plan_output(target, show_path.with_name(show_path.stem + "_crazyswarm"), inputs=inputs,
+                       overwrite=overwrite, kind="dir")
+
+
+def _export(show, kind: str, plan) -> list[Path]:  # type: ignore[no-untyped-def]
+    """Write the export planned by :func:`_plan_export`; the files written."""
+    if kind == "skyc":
+        from showctl.formats.skyc import skyc_bytes
+
+        return [plan.write(skyc_bytes(show))]
     from showctl.formats.crazyswarm import write_crazyswarm
 
-    return list(write_crazyswarm(show, target or show_path.with_name(show_path.stem + "_crazyswarm")))
+    with plan.staging() as tmp:
+        return plan.publish_dir(write_crazyswarm(show, tmp))
 
 
 @app.command("compile")
@@ -41,25 +63,39 @@ def compile_(
     show: Path = typer.Argument(..., help="Show file: .yaml choreography, .showc or Skybrush .skyc"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Write the compiled show (.showc) here"),
     export: Optional[str] = typer.Option(None, "--export", help="Also export: skyc or crazyswarm"),
-    export_out: Optional[Path] = typer.Option(None, "--export-out", help="Export file (skyc) or directory (crazyswarm)"),
+    export_out: Optional[Path] = typer.Option(None, "--export-out", help="Export file (skyc) or directory (crazyswarm); "
+                                              "default SHOW.skyc or SHOW_crazyswarm/ beside the show (a free name)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace --out / --export-out files that exist "
+                                   "(never the show itself)"),
     profile: Optional[str] = typer.Option(None, "--profile", help="Platform profile name or YAML path"),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON"),
 ) -> None:
-    """Compile a show and print its summary (drones, duration, peak speed, acceleration, tilt)."""
+    """Compile a show and print its summary (drones, duration, peak speed, acceleration, tilt).
+
+    Outputs never replace an input; a named output that exists is refused without --overwrite.
+    """
     from showctl.choreo import load_show
     from showctl.choreo.metrics import show_metrics
+    from showctl.outputs import OutputError, plan_output
 
     if export is not None and export not in ("skyc", "crazyswarm"):
         raise fail(ShowctlError(f"unknown export format {export!r}", hint="use --export skyc or --export crazyswarm")) from None
+    inputs: list[Path | None] = [show, _profile_file(profile)]
     try:
+        # checked before compiling: a refused output costs nothing and destroys nothing
+        out_plan = plan_output(out, inputs=inputs, overwrite=overwrite) if out is not None else None
+        export_plan = _plan_export(export, export_out, show, inputs, overwrite) if export is not None else None
+        if out_plan is not None and export_plan is not None and \
+                out_plan.path.absolute() == export_plan.path.absolute():
+            raise OutputError(f"--out and --export-out both name {out_plan.path}", hint="give them different names")
         compiled = load_show(show, profile=profile)
         metrics = show_metrics(compiled)
         written: list[Path] = []
-        if out is not None:
-            written.append(compiled.save(out))
-        if export is not None:
+        if out_plan is not None:
+            written.append(out_plan.write(compiled.to_bytes()))
+        if export_plan is not None:
             try:
-                written.extend(_export(compiled, export, export_out, show))
+                written.extend(_export(compiled, export, export_plan))
             except ModuleNotFoundError as exc:
                 raise ShowctlError(f"the {export} exporter is not available ({exc.name})",
                                    hint="install showctl completely (showctl.formats)") from None

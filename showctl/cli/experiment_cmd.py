@@ -9,20 +9,46 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from showctl.cli import app
+from showctl.cli import app, fail
+from showctl.errors import ShowctlError
 
 experiment_app = typer.Typer(help="The paper's experiments (Section V) in simulation.", no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
+
+
+DEFAULT_OUT = Path("runs/experiments")
+"""Default folder of the plots; when it already holds plots of the same names, the first free
+``runs/experiments-N`` is used instead (a default name never replaces anything)."""
 
 
 def _presets(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
 
 
+def _plan(out: Path | None, overwrite: bool):  # type: ignore[no-untyped-def]
+    from showctl.outputs import plan_output
+
+    try:
+        return plan_output(out, DEFAULT_OUT, overwrite=overwrite, kind="dir")
+    except ShowctlError as exc:
+        raise fail(exc) from None
+
+
+def _publish(plan, plot) -> list[Path]:  # type: ignore[no-untyped-def]
+    """Draw the plots into a staging folder beside the target, then move them into place."""
+    try:
+        with plan.staging() as tmp:
+            return plan.publish_dir(plot(tmp))
+    except ShowctlError as exc:
+        raise fail(exc) from None
+
+
 @experiment_app.command("fig7")
 def fig7(
     presets: str = typer.Option("paper,ideal", help="Sensor presets, comma-separated."),
-    out: Path = typer.Option(Path("runs/experiments"), help="Folder for the PNG plots."),
+    out: Path = typer.Option(None, help="Folder for the PNG plots (default runs/experiments, or a free "
+                             "runs/experiments-N)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace plots of the same names in --out."),
     seed: int = typer.Option(0),
     duration: float = typer.Option(25.0, help="Seconds per run."),
     paper_controller: bool = typer.Option(False, "--paper-controller", help="Use late velocity estimates as they arrive (no prediction), as the paper's controller."),
@@ -34,9 +60,10 @@ def fig7(
     from showctl.experiments.paper import FIG7_D_SAFE_M, rows_as_dicts, run_fig7
     from showctl.experiments.plots import plot_fig7
 
+    plan = _plan(out, overwrite)
     rows, series = run_fig7(presets=_presets(presets), seed=seed, duration_s=duration,
                             predict_velocity=not paper_controller)
-    paths = plot_fig7(series, out, FIG7_D_SAFE_M)
+    paths = _publish(plan, lambda folder: plot_fig7(series, folder, FIG7_D_SAFE_M))
     if as_json:
         print(json.dumps({"rows": rows_as_dicts(rows), "plots": [str(p) for p in paths]}, indent=2))
         return
@@ -54,7 +81,9 @@ def fig7(
 def geofence(
     presets: str = typer.Option("paper,ideal", help="Sensor presets, comma-separated."),
     trials: int = typer.Option(10, min=1, help="Trials (seeds) per case."),
-    out: Path = typer.Option(Path("runs/experiments"), help="Folder for the PNG plots."),
+    out: Path = typer.Option(None, help="Folder for the PNG plots (default runs/experiments, or a free "
+                             "runs/experiments-N)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace plots of the same names in --out."),
     seed: int = typer.Option(0),
     paper_controller: bool = typer.Option(False, "--paper-controller", help="Use late velocity estimates as they arrive (no prediction), as the paper's controller."),
     as_json: bool = typer.Option(False, "--json"),
@@ -64,9 +93,10 @@ def geofence(
     from showctl.experiments.paper import rows_as_dicts, run_geofence
     from showctl.experiments.plots import plot_geofence
 
+    plan = _plan(out, overwrite)
     rows, series = run_geofence(presets=_presets(presets), trials=trials, seed=seed,
                                 predict_velocity=not paper_controller)
-    paths = plot_geofence(rows, series, out)
+    paths = _publish(plan, lambda folder: plot_geofence(rows, series, folder))
     if as_json:
         print(json.dumps({"rows": rows_as_dicts(rows), "plots": [str(p) for p in paths]}, indent=2))
         return

@@ -18,29 +18,36 @@ def report(
     logs: Annotated[list[Path], typer.Argument(help="A flight log (.mcap); give two to compare them (A then B).",
                                                show_default=False)],
     html: Annotated[Path | None, typer.Option("--html", help="Write one self-contained HTML page here.")] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --html file (never a log).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the analysis as JSON (for machines) instead of tables.")] = False,
     strict: Annotated[bool, typer.Option("--strict", help="Exit with code 1 when a run's verdict is not clear.")] = False,
 ) -> None:
     """Did anyone come close, where did the controller step in, did localization drop, was the
-    solver on time? Reads a flight log written by `showctl simulate` or `showctl fly`."""
+    solver on time? Reads a flight log written by `showctl simulate` or `showctl fly`.
+
+    Verdicts: clear, violated, incomplete (a cut, damaged or gapped log: the missing time ranges
+    are named), no data. --strict exits 1 unless every verdict is clear; an unreadable file or a
+    refused output exits 2."""
     from rich.console import Console
 
     from showctl.flightlog import read_log
     from showctl.report import analyze, compare
 
+    from showctl.outputs import plan_output
+
     try:
         if not 1 <= len(logs) <= 2:
             raise LogError(f"give one or two flight logs, not {len(logs)}",
                            hint="`showctl report RUN.mcap` or `showctl report REHEARSAL.mcap SHOW.mcap`")
+        # checked before reading: the page may never replace a log (issue 20: `--html x.mcap`
+        # replaced the flight log with HTML)
+        page = plan_output(html, inputs=logs, overwrite=overwrite) if html is not None else None
         runs = [analyze(read_log(p)) for p in logs]
         comparison = compare(runs[0], runs[1]) if len(runs) == 2 else None
-        if html is not None:
+        if page is not None:
             from showctl.report.html import render_html
 
-            try:
-                html.write_text(render_html(runs, comparison), encoding="utf-8")
-            except OSError as exc:
-                raise LogError(f"cannot write {html}: {exc}", hint="check the directory exists and is writable") from None
+            html = page.write(render_html(runs, comparison))
     except ShowctlError as exc:
         raise fail(exc) from None
 
@@ -63,5 +70,5 @@ def report(
             console.print(render_comparison(comparison))
         if html is not None:
             console.print(f"HTML report written to {html}")
-    if strict and not all(r.is_clear for r in runs):
+    if strict and not all(r.is_clear for r in runs):  # incomplete, violated and no data all fail
         raise typer.Exit(1)

@@ -38,6 +38,15 @@ def parse_a_max(text: str | None) -> tuple[float, float, float] | None:
     return tuple(parts)  # type: ignore[return-value]
 
 
+def _input_files(show_path: Path, *names: str | None) -> list[Path]:
+    """The command's input files: the show and any option that names a YAML file."""
+    out = [show_path]
+    for n in names:
+        if n is not None and Path(n).suffix.lower() in (".yaml", ".yml"):
+            out.append(Path(n))
+    return out
+
+
 @app.command()
 def simulate(
     show_path: Path = typer.Argument(..., metavar="SHOW", help="Show file: .yaml, compiled .showc or Skybrush .skyc."),
@@ -50,7 +59,9 @@ def simulate(
     profile_set: list[str] = typer.Option(None, "--set", help="Platform profile override key=value (repeatable)."),
     profile: str = typer.Option(None, "--profile", help="Platform profile for imported shows."),
     backend: str = typer.Option("vertex", help="LP backend (vertex, highs, scipy, clp)."),
-    log: Path = typer.Option(None, "--log", help="Flight log to write (default runs/<show>-<faults>-s<seed>.mcap)."),
+    log: Path = typer.Option(None, "--log", help="Flight log to write (default runs/<show>-<faults>-s<seed>.mcap, "
+                             "or the first free runs/<show>-<faults>-s<seed>-N.mcap)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --log file (never an input)."),
     no_log: bool = typer.Option(False, "--no-log", help="Do not write a flight log."),
     end: float = typer.Option(None, "--end", help="Stop at this show time (s)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -63,6 +74,7 @@ def simulate(
     reasons; 2 for bad input.
     """
     from showctl.choreo import load_show
+    from showctl.outputs import plan_output
     from showctl.runtime.simulation import SimulationConfig, simulate_show
     from showctl.ui.summary import summary_renderable
 
@@ -72,9 +84,11 @@ def simulate(
         if safety_model not in (None, "velocity", "position"):
             raise ConfigError(f"--safety-model {safety_model!r}", hint="velocity or position")
         log_path = None
-        if not no_log:
-            log_path = log or Path("runs") / f"{show_path.stem}-{Path(faults).stem}-s{seed}.mcap"
-            log_path.parent.mkdir(parents=True, exist_ok=True)
+        if not no_log:  # checked before the rehearsal: an existing log is never replaced silently
+            plan = plan_output(log, Path("runs") / f"{show_path.stem}-{Path(faults).stem}-s{seed}.mcap",
+                               inputs=_input_files(show_path, faults, profile), overwrite=overwrite, kind="log",
+                               make_parents=True)
+            log_path = plan.prepare_log()
         cfg = SimulationConfig(
             faults=faults, seed=seed, safety_model=safety_model, a_max_mps2=parse_a_max(a_max), d_safe_m=d_safe,
             feedforward=feedforward, profile_overrides=parse_overrides(profile_set), backend=backend,

@@ -20,6 +20,7 @@ def virtual_drones(
     host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on."),
     first_system_id: int = typer.Option(1, "--first-system-id", help="MAVLink system id of drone 0."),
     write_fleet: Path = typer.Option(None, "--write-fleet", help="Also write a FLEET.yaml that reaches these drones."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --write-fleet file."),
     duration: float = typer.Option(None, "--duration", help="Stop after this many seconds (default: until Ctrl-C)."),
 ) -> None:
     """Serve COUNT simulated drones speaking showctl's MAVLink subset, one UDP endpoint each.
@@ -28,17 +29,23 @@ def virtual_drones(
     """
     import threading
 
+    from showctl.outputs import plan_output
     from showctl.virtual import VirtualDrones, fleet_yaml
 
+    inputs = [Path(x) for x in (faults, profile) if Path(x).suffix.lower() in (".yaml", ".yml")]
     try:
+        fleet_out = None if write_fleet is None else plan_output(write_fleet, inputs=inputs, overwrite=overwrite)
         server = VirtualDrones(count, port, profile=profile, faults=faults, seed=seed, host=host,
                                first_system_id=first_system_id)
     except ShowctlError as exc:
         raise fail(exc) from None
     mode = server.profile.command_mode
-    if write_fleet is not None:
-        write_fleet.write_text(fleet_yaml(count, port, mode, server.profile.name, first_system_id, host),
-                               encoding="utf-8")
+    if fleet_out is not None:
+        try:
+            fleet_out.write(fleet_yaml(count, port, mode, server.profile.name, first_system_id, host))
+        except ShowctlError as exc:
+            server.stop()
+            raise fail(exc) from None
     typer.echo(f"serving {count} virtual drones ({mode} mode, faults {faults}, seed {seed}) on "
                f"udp {host}:{port}…{port + count - 1}, system ids {first_system_id}…"
                f"{first_system_id + count - 1}"

@@ -21,6 +21,7 @@ import numpy as np
 
 from showctl.compiled import CompiledShow
 from showctl.errors import ShapeError, ShowError
+from showctl.outputs import OutputError, write_atomic
 from showctl.trajectory import AXES, Trajectory, derivative_coeffs
 
 __all__ = ["read_crazyswarm", "write_crazyswarm", "crazyswarm_pieces", "format_crazyswarm_csv", "HEADER"]
@@ -174,11 +175,10 @@ def write_crazyswarm(
             stem, n = f"{base}_{n}", n + 1
         used.add(stem.lower())
         p = out / f"{stem}.csv"
-        try:
-            p.write_text(format_crazyswarm_csv(dur, coeffs, float_format), encoding="utf-8", newline="")
-        except OSError as exc:
-            raise ShowError(f"cannot write: {exc.strerror or exc}", file=str(p),
-                            hint="choose a writable directory") from None
+        try:  # whole files, moved into place (a reader never sees half a file)
+            write_atomic(p, format_crazyswarm_csv(dur, coeffs, float_format), replace=True)
+        except OutputError as exc:
+            raise ShowError(f"cannot write: {exc.message}", file=str(p), hint="choose a writable directory") from None
         paths.append(p)
     return paths
 

@@ -22,9 +22,7 @@ import io
 import json
 import lzma
 import math
-import os
 import posixpath
-import tempfile
 import zipfile
 import zlib
 from pathlib import Path
@@ -42,7 +40,7 @@ from showctl.platform import PlatformProfile, load_profile
 from showctl.stage import Geofence, Stage
 from showctl.trajectory import Trajectory, TrajectorySet
 
-__all__ = ["read_skyc", "write_skyc", "velocity_jumps"]
+__all__ = ["read_skyc", "skyc_bytes", "write_skyc", "velocity_jumps"]
 
 # --- limits against hostile archives (chosen: a 10,000-drone, 30-minute show fits easily) ------
 MAX_FILE_BYTES = 512 * 2**20
@@ -156,22 +154,8 @@ def skyc_document(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) 
     }
 
 
-def write_skyc(show: CompiledShow, path: str | Path, tolerance_m: float = DEFAULT_TOLERANCE_M) -> Path:
-    """Write a show as a Skybrush ``.skyc`` file.
-
-    Positions are converted ENU → NWU; each curve becomes cubic Bézier segments within
-    ``tolerance_m`` of it (exact for pieces of degree ≤ 3). Yaw is not written (see
-    docs/frames.md). The file is written to a temporary name and renamed, so a reader never sees
-    half a file.
-
-    Args:
-        show: the compiled (or imported) show.
-        path: output file.
-        tolerance_m: resampling tolerance.
-    Returns:
-        The path written.
-    """
-    path = Path(path)
+def skyc_bytes(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) -> bytes:
+    """The bytes of a ``.skyc`` file for a show (a ZIP holding ``show.json``; see :func:`write_skyc`)."""
     data = json.dumps(skyc_document(show, tolerance_m), separators=(",", ":"), allow_nan=False)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -179,23 +163,37 @@ def write_skyc(show: CompiledShow, path: str | Path, tolerance_m: float = DEFAUL
         info.compress_type = zipfile.ZIP_DEFLATED
         info.external_attr = 0o644 << 16  # a regular file, readable by all
         zf.writestr(info, data)
+    return buf.getvalue()
+
+
+def write_skyc(show: CompiledShow, path: str | Path, tolerance_m: float = DEFAULT_TOLERANCE_M, *,
+               overwrite: bool = True) -> Path:
+    """Write a show as a Skybrush ``.skyc`` file.
+
+    Positions are converted ENU → NWU; each curve becomes cubic Bézier segments within
+    ``tolerance_m`` of it (exact for pieces of degree ≤ 3). Yaw is not written (see
+    docs/frames.md). The file is written to a temporary name beside it and moved into place
+    (:func:`showctl.outputs.write_atomic`), so a reader never sees half a file; it gets the mode
+    the umask gives (``0o666 & ~umask``).
+
+    Args:
+        show: the compiled (or imported) show.
+        path: output file.
+        tolerance_m: resampling tolerance.
+        overwrite: replace an existing file; False refuses one.
+    Returns:
+        The path written.
+    Raises:
+        ShowError: the file cannot be written (exists without ``overwrite``, unwritable, ...).
+    """
+    from showctl.outputs import OutputError, write_atomic
+
+    path = Path(path)
+    data = skyc_bytes(show, tolerance_m)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".skyc-", dir=str(path.parent))
-    except OSError as exc:
-        raise ShowError(f"cannot write: {exc.strerror or exc}", file=str(path),
-                        hint="check that the directory exists and is writable") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise ShowError(f"cannot write: {exc.strerror or exc}", file=str(path),
-                        hint="check that the path is a writable file name") from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        return write_atomic(path, data, replace=overwrite)
+    except OutputError as exc:
+        raise ShowError(f"cannot write: {exc.message}", file=str(path), hint=exc.hint) from None
 
 
 # ============================================================================================
