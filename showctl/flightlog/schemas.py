@@ -13,7 +13,10 @@ topic               schema (jsonschema)       one message per
 
 plus an attachment ``compiled_show.json`` (``CompiledShow.to_dict``) and two metadata records,
 ``showctl.run_config`` (the run configuration) and ``showctl.log`` (format version, show name
-and hash, time origin).
+and hash, time origin). Each of the three is written twice, one copy after the other, and each
+copy is checksummed (the attachment by MCAP's own CRC, a metadata record by its ``crc32`` entry,
+:func:`metadata_checksum`): one damaged byte can spoil one copy, and the reader takes the first
+copy that checks.
 
 **Array encoding (Decision).** Per-drone arrays in a tick message are JSON objects
 ``{"dtype": "<f8", "shape": [N, 4], "data": "<base64 of the little-endian bytes>"}``, the way
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import base64
 import json
+import zlib
 from dataclasses import fields
 from typing import Any
 
@@ -53,6 +57,14 @@ SCHEMA_TF = "foxglove.FrameTransforms"
 ATTACHMENT_SHOW = "compiled_show.json"
 METADATA_CONFIG = "showctl.run_config"
 METADATA_LOG = "showctl.log"
+
+COPIES = 2
+"""Copies written of the show attachment and of each metadata record (each checksummed)."""
+METADATA_CRC_KEY = "crc32"
+"""Metadata entry holding :func:`metadata_checksum` of the record's other entries."""
+EVENT_GAP_KEY = "log_gap"
+"""``Event.data`` key of the writer's own note that it dropped records (its buffer was full):
+``{"after_s", "before_s", "ticks", "events"}``; ``after_s`` is null when no tick came before."""
 
 TICK_SCALAR_FIELDS = ("tick", "t_s", "deadline_missed")
 """TickRecord fields that are one value per tick (not per drone)."""
@@ -296,3 +308,28 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 def schema_bytes(name: str) -> bytes:
     """The JSON Schema text registered for ``name``."""
     return json.dumps(SCHEMAS[name], separators=(",", ":")).encode()
+
+
+def metadata_checksum(entries: dict[str, str]) -> str:
+    """CRC32 (8 hex digits) of a metadata record's entries, its own ``crc32`` entry left out.
+
+    Computed over the canonical JSON of the entries (keys sorted, no spaces), so the order the
+    MCAP map is stored in does not matter.
+    """
+    body = {k: v for k, v in entries.items() if k != METADATA_CRC_KEY}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return f"{zlib.crc32(text.encode('utf-8')):08x}"
+
+
+def with_checksum(entries: dict[str, str]) -> dict[str, str]:
+    """The entries with their ``crc32`` entry added."""
+    return {**entries, METADATA_CRC_KEY: metadata_checksum(entries)}
+
+
+def metadata_intact(entries: dict[str, str]) -> bool | None:
+    """True when a record's ``crc32`` entry matches, False when it does not, None without one
+    (logs written before checksums)."""
+    crc = entries.get(METADATA_CRC_KEY)
+    if crc is None:
+        return None
+    return crc == metadata_checksum(entries)

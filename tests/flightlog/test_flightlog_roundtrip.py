@@ -242,13 +242,33 @@ def test_background_writer_writes_the_same_log(tmp_path: Path) -> None:
 
 
 def test_background_writer_reports_write_failures(tmp_path: Path) -> None:
+    """A background write error never raises into the loop: health() and on_error report it."""
     show = make_show(2, 1.0)
-    w = FlightLogWriter(tmp_path / "fail.mcap", show, {}, background=True)
+    told: list[str] = []
+    w = FlightLogWriter(tmp_path / "fail.mcap", show, {}, background=True, on_error=told.append)
 
     def broken(*args, **kwargs):
         raise OSError("No space left on device")
 
     w._mcap.add_message = broken  # type: ignore[method-assign]
     w.write_tick(make_tick(show, 0))
+    health = w.close()
+    assert not health.ok and "No space left" in (health.error or "")
+    assert health.dropped_records == 1 and health.last_t_s is None
+    assert len(told) == 1 and "No space left" in told[0]
+    assert "log incomplete" in health.describe()
+
+
+def test_inline_writer_raises_write_failures_as_log_errors(tmp_path: Path) -> None:
+    show = make_show(2, 1.0)
+    w = FlightLogWriter(tmp_path / "fail.mcap", show, {})
+
+    def broken(*args, **kwargs):
+        raise OSError("No space left on device")
+
+    w._mcap.add_message = broken  # type: ignore[method-assign]
     with pytest.raises(LogError, match="No space left"):
-        w.close()
+        w.write_tick(make_tick(show, 0))
+    with pytest.raises(LogError, match="No space left"):
+        w.write_tick(make_tick(show, 1))
+    assert not w.close().ok
