@@ -229,6 +229,9 @@ class RunAnalysis:
     _music: Any = field(repr=False, default=None)
     flown: bool = False
     flown_reasons: list[str] = field(default_factory=list)
+    missing_s: list[tuple[float, float]] = field(default_factory=list)
+    """Show-time ranges (after_s, before_s) whose ticks are missing from the log (``-inf`` /
+    ``inf`` for a range open at the start / end); empty when the log is whole."""
 
     @property
     def n_drones(self) -> int:
@@ -267,6 +270,7 @@ class RunAnalysis:
                     "n_drones": self.n_drones, "n_ticks": self.n_ticks, "start_s": _num(self.start_s),
                     "end_s": _num(self.end_s), "truncated": self.truncated,
                     "truncation_reason": self.truncation_reason, "skipped_messages": self.n_skipped_messages,
+                    "missing_s": [[_num(a), _num(b)] for a, b in self.missing_s],
                     "position_source": self.position_source},
             "verdict": self.verdict,
             "verdict_reasons": list(self.verdict_reasons),
@@ -606,7 +610,7 @@ def analyze(log: FlightLog) -> RunAnalysis:
         return f"{t:.2f} s" + (f" ({music.format(t)})" if music is not None else "")
 
     reasons: list[str] = []
-    notes: list[str] = []
+    notes: list[str] = list(getattr(log, "notes", []) or [])  # what the reader repaired or worked around
     if log.n_ticks == 0:
         verdict = VERDICT_NO_DATA
         reasons.append("the log holds no ticks")
@@ -634,7 +638,7 @@ def analyze(log: FlightLog) -> RunAnalysis:
     missing = list(getattr(log, "missing_s", []) or [])
     if log.truncated or missing:
         last = when(float(t_s[-1])) if t_s.size else "its start"
-        gaps = "; ".join(f"{a:.2f}–{b:.2f} s" for a, b in missing[:5])
+        gaps = "; ".join(_span(a, b) for a, b in missing[:5]) + (f"; {len(missing) - 5} more" if len(missing) > 5 else "")
         notes.append(f"the log is truncated or damaged (it ends {last}{'; ticks lost ' + gaps if gaps else ''}; "
                      f"{log.truncation_reason}); the verdict covers the recorded part only")
         if verdict == VERDICT_CLEAR:
@@ -661,7 +665,19 @@ def analyze(log: FlightLog) -> RunAnalysis:
         localized=np.asarray(log.arrays["localized"], dtype=bool),
         fence_box_m=(tuple(g.min_m), tuple(g.max_m)), inner_box_m=(tuple(inner.min_m), tuple(inner.max_m)),
         music_bpm=None if music is None else music.bpm, _music=music, flown=flown, flown_reasons=flown_reasons,
+        missing_s=[(float(a), float(b)) for a, b in missing],
     )
+
+
+def _span(a: float, b: float) -> str:
+    """A missing show-time range in words: ``3.25–3.50 s``, ``before 0.00 s``, ``after 12.00 s``."""
+    if not math.isfinite(a) and not math.isfinite(b):
+        return "all of it"
+    if not math.isfinite(a):
+        return f"before {b:.2f} s"
+    if not math.isfinite(b):
+        return f"after {a:.2f} s"
+    return f"{a:.2f}–{b:.2f} s"
 
 
 def _flown(log, pos, trk, sep, fen, stage, mode) -> tuple[bool, list[str]]:

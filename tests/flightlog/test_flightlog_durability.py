@@ -43,9 +43,9 @@ CHILD = textwrap.dedent("""
 
 FLUSH_TICKS = 10
 """flush_every_ticks of the child writer (its flush_interval_s, 0.25 s, is also 10 ticks at 40 Hz)."""
-QUEUE_OPS = 64
-"""The background writer's queue: at most this many operations (ticks, display messages, flushes)
-are accepted and not yet written when the process dies."""
+QUEUE_OPS = 256
+"""The background writer's buffer (``buffer_ops``' default): at most this many operations (ticks,
+display messages, flushes) are accepted and not yet written when the process dies."""
 
 
 def _run_and_kill(path: Path, kill_after_ticks: int, background: bool = False) -> int:
@@ -123,8 +123,11 @@ def test_cut_file_reads_a_prefix(tmp_path: Path, keep: float) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * keep)])
     log = read_log(cut)
-    assert log.truncated and log.truncation_reason
     assert log.show is not None
+    if not log.truncated:  # the cut fell in the summary: every tick is there, and the notes say so
+        assert log.n_ticks == ref.n_ticks and any("summary" in n for n in log.notes)
+        return
+    assert log.truncation_reason
     assert 0 < log.n_ticks <= ref.n_ticks
     np.testing.assert_array_equal(log.t_s, ref.t_s[: log.n_ticks])
     np.testing.assert_array_equal(log.est_pose, ref.est_pose[: log.n_ticks])

@@ -160,10 +160,18 @@ def test_a_damaged_chunk_mid_file_is_skipped_and_named(tmp_path: Path, reference
 
 
 def test_a_damaged_show_attachment_is_said(tmp_path: Path, reference) -> None:
+    """Issue 20 item 5: one flipped byte in the show attachment made a flight unreadable. The show
+    is written twice: one damaged copy costs nothing, both damaged leave the names to the metadata."""
     raw, ref = reference
-    at = raw.index(b'"drone_names"')
+    first = raw.index(b'"drone_names"')
+    second = raw.index(b'"drone_names"', first + 1)
     bad = bytearray(raw)
-    bad[at + 3] ^= 0x20
+    bad[first + 3] ^= 0x20
+    log = _read(tmp_path, bytes(bad))
+    assert isinstance(log, FlightLog)
+    assert log.show is not None and log.n_ticks == N_TICKS and not log.truncated
+    assert any("copy of the compiled show" in n for n in log.notes)
+    bad[second + 3] ^= 0x20
     log = _read(tmp_path, bytes(bad))
     assert isinstance(log, FlightLog)
     assert log.show is None and log.n_ticks == N_TICKS
@@ -183,8 +191,9 @@ def test_a_cut_log_loads_its_intact_prefix_and_says_where_it_ends(tmp_path: Path
         return
     idx = _same_ticks(out, ref)
     np.testing.assert_array_equal(idx, np.arange(out.n_ticks))  # a prefix
-    if not out.truncated:  # only the trailing magic was cut: the footer is intact
-        assert out.n_ticks == ref.n_ticks and n >= len(raw) - 8
+    if not out.truncated:  # only the summary (or the trailing magic) was cut: no flight data is lost
+        assert out.n_ticks == ref.n_ticks and len(out.events) == len(ref.events)
+        assert n >= raw.rindex(b"\x0f\x04" + b"\x00" * 7)  # the cut is after the data-end record
         return
     assert out.truncation_reason
     if out.n_ticks:
@@ -224,3 +233,50 @@ def test_names_that_are_not_distinct_strings_are_coerced_and_said(tmp_path: Path
     r = CliRunner().invoke(app, ["report", str(path)])
     assert r.exit_code in (0, 1), r.output
     assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+
+
+# --- archive and decompression errors (issue 20, item 7) -------------------------------------
+def _chunk_offsets(raw: bytes) -> list[int]:
+    """Byte offsets of the chunk records, by walking the intact file's framing."""
+    out, pos = [], 8
+    while pos < len(raw) - 8:
+        if raw[pos] == 0x06:
+            out.append(pos)
+        pos += 9 + int.from_bytes(raw[pos + 1: pos + 9], "little")
+    return out
+
+
+@pytest.mark.parametrize("field, value", [("uncompressed_size", 2**40), ("uncompressed_size", 3),
+                                          ("compression", b"lz9\x00"), ("zstd_frame", b"\xff\xff\xff\xff")])
+def test_a_chunk_that_cannot_be_decompressed_is_damage_not_a_crash(tmp_path: Path, reference, field, value) -> None:
+    """A chunk whose sizes, compression name or compressed bytes are damaged loses that chunk only
+    (a claimed 1 TiB is never allocated)."""
+    raw, ref = reference
+    at = _chunk_offsets(raw)[3]
+    bad = bytearray(raw)
+    body = at + 9  # message_start_time, message_end_time, uncompressed_size, crc, compression, records
+    if field == "uncompressed_size":
+        bad[body + 16: body + 24] = int(value).to_bytes(8, "little")
+    elif field == "compression":
+        assert raw[body + 28: body + 32] == (4).to_bytes(4, "little")
+        bad[body + 32: body + 36] = value
+    else:
+        records = body + 36 + 8
+        bad[records + 4: records + 8] = value  # inside the zstd frame header
+    log = _read(tmp_path, bytes(bad))
+    assert isinstance(log, FlightLog), log
+    _same_ticks(log, ref)
+    lost = ref.n_ticks - log.n_ticks
+    assert lost <= FLUSH_TICKS
+    if (field, value) == ("uncompressed_size", 3):  # zstd goes by its frame's own size: nothing lost
+        return
+    assert lost > 0 and log.truncated and "damaged chunk" in log.truncation_reason and log.missing_s
+
+
+def test_unreadable_files_name_the_file_and_the_reason(tmp_path: Path) -> None:
+    p = tmp_path / "notes.mcap"
+    p.write_bytes(_tiny_zip())
+    r = CliRunner().invoke(app, ["report", str(p)])
+    assert r.exit_code == 2
+    text = " ".join(r.output.split())
+    assert str(p) in text and "not an MCAP file" in text and "hint:" in text
