@@ -106,7 +106,10 @@ def fly(
     keys: str = typer.Option(None, "--keys", help="Tests only: scripted keys 'T:KEYS,...' (show time : keys).", hidden=True),
     settle_timeout: float = typer.Option(20.0, "--settle-timeout", help="Show seconds after the end before the rest are landed.", hidden=True),
     kill_agent: str = typer.Option(None, "--kill-agent", help="Tests only: 'NAME@T' kills that agent at show time T.", hidden=True),
-    listen: str = typer.Option(None, "--listen", help="Distributed: the conductor's Zenoh endpoint (default tcp/127.0.0.1:<free>)."),
+    listen: str = typer.Option(None, "--listen", help="Distributed: the conductor's Zenoh endpoint (default tls/127.0.0.1:<free>: "
+                                                   "mutual TLS; a non-loopback endpoint must be tls/ and needs --key-dir)."),
+    key_dir: Path = typer.Option(None, "--key-dir", help="Distributed: the key directory of `showctl keys make` "
+                                                         "(default: ephemeral keys for this run, loopback only)."),
     backend: str = typer.Option("vertex", "--backend", help="LP backend."),
     rate: float = typer.Option(40.0, "--rate", help="Control rate, Hz."),
 ) -> None:
@@ -145,7 +148,7 @@ def fly(
             ccfg = ConductorConfig(show_path=show_path, faults=faults, seed=seed, start_in_s=start_in,
                                    speedup=speedup, listen=listen, log_path=log_path, force=force,
                                    settle_timeout_s=settle_timeout, key_script=parse_key_script(keys),
-                                   kill_agent=kill_agent, plain=plain, backend=backend)
+                                   kill_agent=kill_agent, plain=plain, backend=backend, key_dir=key_dir)
             code = run_conductor(show, ccfg, console)
             raise typer.Exit(code)
         if fleet_path is None:
@@ -301,11 +304,16 @@ def agent(
     backend: str = typer.Option("vertex", "--backend", help="LP backend."),
     settle_timeout: float = typer.Option(20.0, "--settle-timeout", hidden=True),
     wait: float = typer.Option(30.0, "--wait", help="Seconds to wait for the conductor."),
+    key_dir: Path = typer.Option(None, "--key-dir", help="Key directory with this drone's keys and the public bundle "
+                                                         "(`showctl keys make`; required)."),
+    log: Path = typer.Option(None, "--log", help="This agent's own MCAP flight log (its drone's ticks and events)."),
 ) -> None:
     """Run one drone's controller in its own process, sharing its state over Zenoh.
 
-    Checks the show's hash and its clock offset against the conductor before the start and refuses
-    a mismatch (exit 2). Exits when its drone is down.
+    Checks its keys, the show's hash and its clock offset against the conductor (a sync reply signed
+    by the conductor's key) before the start and refuses a mismatch (exit 2). Signs its state and
+    telemetry with its drone's key; takes commands signed by the conductor only. Exits when its
+    drone is down.
     """
     from showctl.choreo import load_show
     from showctl.runtime.agent import AgentConfig, run_agent
@@ -314,7 +322,7 @@ def agent(
         show = load_show(show_path)
         cfg = AgentConfig(drone=drone, connect=list(connect or []), listen=list(listen or []), faults=faults,
                           seed=seed, speedup=speedup, max_clock_offset_s=max_offset, backend=backend,
-                          settle_timeout_s=settle_timeout, wait_s=wait)
+                          settle_timeout_s=settle_timeout, wait_s=wait, key_dir=key_dir, log_path=log)
         code = run_agent(show, cfg, log=lambda m: print(m, file=sys.stderr, flush=True))
     except ShowctlError as exc:
         raise fail(exc) from None

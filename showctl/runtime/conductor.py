@@ -1,10 +1,21 @@
 """The conductor of ``showctl fly --distributed``: one agent process per drone, over Zenoh.
 
 The conductor starts one ``showctl agent`` per drone (subprocesses, connected to its Zenoh
-endpoint), answers their sync queries (show hash + wall clock), waits until every agent is READY,
-then announces show time 0 (a wall time in its clock) and keeps a heartbeat going. It publishes
-the operator's actions (keys) and subscribes to the agents' states (validated, counted) and
-telemetry, from which it assembles one TickRecord per tick for the dashboard and the flight log.
+endpoint), answers their sync queries (show hash, wall clock and the run's epoch, signed and tied to
+each query's nonce), waits until every agent is READY, then announces show time 0 (a wall time in
+its clock) and keeps a heartbeat going. It publishes the operator's actions (keys) and subscribes
+to the agents' telemetry (signed, verified, counted), from which it assembles one TickRecord per
+tick for the dashboard and the flight log.
+
+Security (``docs/security.md``): the conductor signs every control, heartbeat, start message and
+sync reply with its Ed25519 key; it draws the run's epoch (random, 63 bits) at start. Its keys come
+from ``--key-dir DIR`` (``showctl keys make``); without one, on a loopback endpoint, it makes
+ephemeral keys for the run in a private temporary directory and hands each local agent its own
+(refused on any other endpoint). The default endpoint is ``tls/127.0.0.1:<free port>``: mutual TLS
+and the show's access control. The preflight checks every drone's keys (a public key and, with
+TLS, a certificate from the show's CA valid for the show) and counts a drone ready only on a
+READY telemetry signed with its key in this epoch. Rejected messages, the conductor's and those
+each agent reports, raise SECURITY events in the log and on the dashboard.
 
 A drone whose state has been silent longer than ``silent_after_s`` is shown without link; past
 ``lost_after_s`` it is declared lost: the conductor reports it and holds the show (every other
@@ -18,6 +29,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
+import shutil
 import socket
 import subprocess
 import sys
@@ -31,8 +44,8 @@ import numpy as np
 from showctl.compiled import CompiledShow
 from showctl.records import DroneMode, Event, EventKind, LPStatus, TickRecord
 from showctl.runtime.fly import LiveTelemetry, OperatorAction, show_clock
-from showctl.runtime.zenoh_bus import (SYNC_KEY, StateValidator, control_key, name_from_key, open_session,
-                                       show_prefix)
+from showctl.runtime.zenoh_bus import (FUTURE_BOUND_S, SYNC_KEY, control_key, make_verifier, name_from_key,
+                                       open_session, show_prefix)
 
 
 @dataclass
@@ -56,6 +69,35 @@ class ConductorConfig:
     ready_timeout_s: float = 60.0
     rate_hz: float = 40.0
     extra_agent_args: list[str] = field(default_factory=list)
+    key_dir: Path | None = None
+    """The key directory (``showctl keys make``); None: ephemeral keys for this run (loopback only)."""
+    sync_rate_hz: float = 50.0
+    """Sync queries answered per second at most (each reply costs a signature)."""
+
+
+def new_epoch() -> int:
+    """A run's epoch: 63 random bits, never 0."""
+    return secrets.randbelow((1 << 63) - 1) + 1
+
+
+def resolve_endpoint(listen: str | None, key_dir: Path | None, has_tls: bool = True) -> str:
+    """The conductor's endpoint: ``listen``, else ``tls/127.0.0.1:<free>`` (``tcp/`` for a key
+    directory without certificates). Refused (ConfigError): a non-loopback endpoint without a key
+    directory (ephemeral keys reach local agents only), and a non-loopback ``tcp/`` endpoint
+    (states and commands in the clear, anyone may connect: use ``tls/``)."""
+    from showctl.errors import ConfigError
+    from showctl.security import transport
+
+    endpoint = listen or f"{'tls' if has_tls else 'tcp'}/127.0.0.1:{free_port()}"
+    loop = transport.is_loopback(endpoint)
+    if not loop and key_dir is None:
+        raise ConfigError(f"a distributed show on {endpoint} needs keys made for it",
+                          hint="make them once with `showctl keys make DIR --show SHOW.yaml` and give --key-dir DIR "
+                               "(ephemeral keys are made only for loopback endpoints)")
+    if not loop and not transport.is_tls(endpoint):
+        raise ConfigError(f"{endpoint}: a show network needs tls/ (mutual TLS and access control)",
+                          hint=f"listen on tls/{endpoint.split('/', 1)[-1]}")
+    return endpoint
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -101,6 +143,62 @@ class _Agents:
         """The agent's last word (phase done): its drone landed, or not; None before it."""
         self.lock = threading.Lock()
 
+    def take_telemetry(self, key: str, data: bytes, verifier, now_s: float | None) -> bool:
+        """One telemetry message (Zenoh's callback thread): taken only when signed by the drone of
+        its key in this epoch, fresh (window), not stamped more than FUTURE_BOUND_S ahead of the
+        conductor's show clock ``now_s`` (None before the start) and well formed; else counted by
+        the verifier. True when taken."""
+        env = verifier.precheck(key, data)
+        if env is None:
+            return False
+        name = name_from_key(key)
+        try:
+            msg = json.loads(env.payload)
+            ok = isinstance(msg, dict) and name in self.names and msg.get("drone") == name and \
+                msg.get("phase") in ("ready", "flying", "done")
+        except ValueError:
+            ok = False
+        if not ok:
+            verifier.reject(key, "schema")
+            return False
+        rec = msg.get("record")
+        t_rec = rec.get("t_s") if isinstance(rec, dict) else None
+        if msg["phase"] == "flying" and not (isinstance(rec, dict) and isinstance(t_rec, (int, float))
+                                             and math.isfinite(t_rec)):
+            verifier.reject(key, "schema")
+            return False
+        if t_rec is not None and (now_s is None or t_rec > now_s + FUTURE_BOUND_S):
+            verifier.reject(key, "timestamp ahead of the show clock")
+            return False
+        if not verifier.verify(env):
+            return False
+        i = self.names.index(name)  # type: ignore[arg-type]
+        with self.lock:
+            ph = msg["phase"]
+            try:
+                self.rejected_by_agents[i] = max(self.rejected_by_agents[i], int(msg.get("rejected", 0) or 0))
+            except (ValueError, TypeError):
+                pass
+            if ph == "ready" and self.phase[i] == "starting":
+                self.phase[i] = "ready"
+            elif ph == "flying":
+                self.phase[i] = "flying"
+                self.rows[i] = rec
+                self.last_state_t[i] = max(self.last_state_t[i], float(t_rec))  # type: ignore[arg-type]
+                self.link[i] = bool(msg.get("link_ok", True))
+                b = msg.get("battery_frac")
+                self.battery[i] = np.nan if not isinstance(b, (int, float)) else float(b)
+                self.on_ground[i] = bool(msg.get("on_ground", False))
+                for e in msg.get("events", []) if isinstance(msg.get("events"), list) else []:
+                    try:
+                        self.events.append(Event.from_json_dict(e))
+                    except (KeyError, ValueError, TypeError, AttributeError):
+                        pass
+            elif ph == "done":
+                self.phase[i] = "done"
+                self.landed_word[i] = bool(msg.get("landed", False))
+        return True
+
 
 class _Judge:
     """The run's figures from the assembled records, as a one-process fly's runner keeps them
@@ -133,13 +231,28 @@ class _Judge:
                      np.zeros(len(pos), dtype=np.int64), bool(rec.deadline_missed), np.where(np.isfinite(z), z, np.nan))
 
 
+def _conductor_keys(show: CompiledShow, cfg: ConductorConfig):
+    """(conductor keyring, key directory for each agent by name, temporary directory to remove)."""
+    from showctl.security.keyring import CONDUCTOR, ephemeral_keys, handout, load_keyring
+
+    names = show.drone_names
+    if cfg.key_dir is not None:
+        return load_keyring(cfg.key_dir, CONDUCTOR), {n: Path(cfg.key_dir) for n in names}, None
+    tmp = ephemeral_keys(names)
+    try:
+        keyring = load_keyring(tmp / "all", CONDUCTOR, ephemeral=True)
+        agent_dirs = {n: handout(tmp / "all", n, tmp / "agents" / n) for n in names}
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return keyring, agent_dirs, tmp
+
+
 def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
     """Run the distributed show; returns the exit code (0 flown: every drone took off, flew within
     its limits and its agent reported it landed; 1 otherwise; 2 refused)."""
-    from showctl.errors import ShowctlError
-    from showctl.flightlog.writer import FlightLogWriter
-    from showctl.ui.dashboard import Dashboard
-    from showctl.ui.keys import KeyInterpreter, ScriptedKeys, TerminalKeys
+    from showctl.security import transport
+    from showctl.security.keyring import check_bundle
 
     if not cfg.force:
         from showctl.validate import validate_show
@@ -154,80 +267,90 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
     n = show.n_drones
     full_hash = show.content_hash()
     prefix = show_prefix(full_hash)
-    endpoint = cfg.listen or f"tcp/127.0.0.1:{free_port()}"
-    session = open_session([endpoint], [])
+    log_dir = (cfg.log_path.with_suffix("") if cfg.log_path else Path("runs") / "agents")
+    log_dir = Path(str(log_dir) + "-agents")
+    taken = [log_dir / f"{name}.mcap" for name in names if (log_dir / f"{name}.mcap").exists()]
+    if taken:
+        console.print(f"preflight FAILED: the agents' flight logs exist already ({taken[0]}, ...): give a new --log",
+                      highlight=False, markup=False)
+        return 2
+    # refuse a network endpoint without keys before making any
+    endpoint = resolve_endpoint(cfg.listen, cfg.key_dir) if cfg.key_dir is None else None
+    keyring, agent_key_dirs, tmp_keys = _conductor_keys(show, cfg)
+    try:
+        if endpoint is None:
+            endpoint = resolve_endpoint(cfg.listen, cfg.key_dir, keyring.has_tls)
+        tls = transport.is_tls(endpoint)
+        findings = check_bundle(keyring.bundle, names, tls, valid_for_s=cfg.start_in_s + show.duration_s / cfg.speedup + 600)
+        if findings:
+            for f in findings[:10]:
+                console.print(f"  error keys: {f}", highlight=False, markup=False)
+            console.print(f"preflight FAILED: the keys in {keyring.root} do not cover the show's drones", highlight=False)
+            return 2
+        return _run(show, cfg, console, keyring, agent_key_dirs, endpoint, full_hash, prefix, log_dir)
+    finally:
+        if tmp_keys is not None:
+            shutil.rmtree(tmp_keys, ignore_errors=True)
+
+
+def _run(show, cfg: ConductorConfig, console, keyring, agent_key_dirs, endpoint: str, full_hash: str, prefix: str,
+         log_dir: Path) -> int:
+    from showctl.errors import ShowctlError
+    from showctl.security import transport
+    from showctl.security.envelope import Sealer
+    from showctl.security.rate import TokenBucket
+
+    names = show.drone_names
+    n = show.n_drones
+    epoch = new_epoch()
+    sealer = Sealer(keyring.signing_key, full_hash, epoch)
+    verifier = make_verifier(keyring, full_hash, names, epoch)
+    session = open_session([endpoint], [], keyring, prefix, names)
     agents = _Agents(names)
-    validator = StateValidator(names)
     clock_holder: list = [None]
+    sync_budget = TokenBucket(cfg.sync_rate_hz, cfg.sync_rate_hz)
 
     def on_sync(query) -> None:
-        query.reply(SYNC_KEY, json.dumps({"hash": full_hash, "wall_s": time.time(), "n_drones": n,
-                                          "show": show.name}).encode())
-
-    def on_state(sample) -> None:
-        msg = validator.check(str(sample.key_expr), sample.payload.to_bytes())
-        if msg is None:
+        # the reply is signed and tied to the asker's nonce: no one else can answer for the
+        # conductor, and an old answer cannot be replayed to a new question
+        try:
+            asked = json.loads(query.payload.to_bytes()) if query.payload is not None else {}
+            nonce = str(asked["nonce"])[:64]
+        except (ValueError, KeyError, TypeError):
+            verifier.reject(SYNC_KEY, "sync query without a nonce")
             return
-        with agents.lock:
-            i = msg.index
-            if msg.status == "READY":
-                agents.phase[i] = "ready" if agents.phase[i] == "starting" else agents.phase[i]
-            agents.last_state_t[i] = msg.t_s
+        if not sync_budget.take():
+            verifier.reject(SYNC_KEY, "sync queries over budget")
+            return
+        body = json.dumps({"hash": full_hash, "wall_s": time.time(), "n_drones": n, "show": show.name,
+                           "nonce": nonce, "epoch": epoch}).encode()
+        query.reply(SYNC_KEY, sealer.seal(SYNC_KEY, body))
 
     def on_telemetry(sample) -> None:
-        name = name_from_key(str(sample.key_expr))
-        try:
-            data = json.loads(sample.payload.to_bytes())
-        except ValueError:
-            return
-        if name not in names or data.get("drone") != name:
-            return
-        i = names.index(name)
-        with agents.lock:
-            ph = data.get("phase")
-            if ph == "ready" and agents.phase[i] == "starting":
-                agents.phase[i] = "ready"
-            elif ph == "flying":
-                agents.phase[i] = "flying"
-                rec = data.get("record")
-                if isinstance(rec, dict):
-                    agents.rows[i] = rec
-                agents.link[i] = bool(data.get("link_ok", True))
-                b = data.get("battery_frac")
-                agents.battery[i] = np.nan if b is None else float(b)
-                agents.on_ground[i] = bool(data.get("on_ground", False))
-                for e in data.get("events", []):
-                    try:
-                        agents.events.append(Event.from_json_dict(e))
-                    except (KeyError, ValueError):
-                        pass
-                agents.rejected_by_agents[i] = int(data.get("rejected", 0))
-            elif ph == "done":
-                agents.phase[i] = "done"
-                agents.landed_word[i] = bool(data.get("landed", False))
+        clock = clock_holder[0]
+        agents.take_telemetry(str(sample.key_expr), sample.payload.to_bytes(), verifier,
+                              None if clock is None else clock.now_s())
 
     qy = session.declare_queryable(SYNC_KEY, on_sync)
-    sub_s = session.declare_subscriber(f"{prefix}/drone/*/state", on_state)
     sub_t = session.declare_subscriber(f"{prefix}/drone/*/telemetry", on_telemetry)
-    ctl_pub = session.declare_publisher(control_key(prefix))
-    seq = [0]
+    ctl_key = control_key(prefix)
+    ctl_pub = session.declare_publisher(ctl_key)
     start_wall: list[float | None] = [None]
 
     def send(payload: dict) -> None:
         payload = {**payload, "start_wall_s": start_wall[0], "wall_s": time.time()}
-        ctl_pub.put(json.dumps(payload).encode())
+        ctl_pub.put(sealer.seal(ctl_key, json.dumps(payload).encode()))
 
     def act(action: OperatorAction) -> None:
-        seq[0] += 1
-        send({"type": "action", "seq": seq[0], "action": action.to_json_dict()})
+        send({"type": "action", "action": action.to_json_dict()})
 
-    log_dir = (cfg.log_path.with_suffix("") if cfg.log_path else Path("runs") / "agents")
-    log_dir = Path(str(log_dir) + "-agents")
     log_dir.mkdir(parents=True, exist_ok=True)
     procs: list[subprocess.Popen] = []
     files = []
+    how = "mutual TLS + access control" if transport.is_tls(endpoint) else "no TLS (loopback)"
+    keys = "ephemeral keys for this run" if keyring.ephemeral else f"keys {keyring.root}"
     console.print(f"[bold]showctl fly --distributed[/] {show.name}: {n} agents over Zenoh at {endpoint} "
-                  f"(show {full_hash[:12]}); agent logs in {log_dir}", highlight=False)
+                  f"(show {full_hash[:12]}, {how}, signed: {keys}); agent logs in {log_dir}", highlight=False)
     try:
         for i, name in enumerate(names):
             f = open(log_dir / f"{name}.log", "w")
@@ -236,9 +359,11 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
                    "--drone", name, "--connect", endpoint, "--faults", cfg.faults, "--seed", str(cfg.seed),
                    "--speedup", repr(cfg.speedup), "--backend", cfg.backend,
                    "--settle-timeout", repr(cfg.settle_timeout_s), "--wait", repr(cfg.ready_timeout_s),
+                   "--key-dir", str(agent_key_dirs[name]), "--log", str(log_dir / f"{name}.mcap"),
                    *cfg.extra_agent_args]
             procs.append(subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL))
-        # wait for every agent to be ready
+        # wait for every agent to be ready: a READY telemetry signed with its own key in this
+        # epoch (the last of the preflight's key checks)
         deadline = time.monotonic() + cfg.ready_timeout_s
         while True:
             with agents.lock:
@@ -257,12 +382,13 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
                         console.print(f"  {name}: {line}", highlight=False, markup=False)
                 return 2
             time.sleep(0.05)
-        console.print(f"preflight passed: {n} agents ready (show hash and clock checked by each)")
+        console.print(f"preflight passed: {n} agents ready (show hash and clock checked by each; every drone's "
+                      f"READY signed with its key in epoch {epoch:016x})", highlight=False)
         start_wall[0] = time.time() + cfg.start_in_s
         clock = show_clock(start_wall_s=start_wall[0], speedup=cfg.speedup, wall=time.time)
         clock_holder[0] = clock
         send({"type": "start"})
-        return _loop(show, cfg, console, clock, agents, validator, procs, act, send, log_dir)
+        return _loop(show, cfg, console, clock, agents, verifier, procs, act, send, log_dir)
     except ShowctlError:
         raise
     finally:
@@ -278,7 +404,7 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
                     p.kill()
         for f in files:
             f.close()
-        for h in (qy, sub_s, sub_t, ctl_pub):
+        for h in (qy, sub_t, ctl_pub):
             try:
                 h.undeclare()
             except Exception:
@@ -286,7 +412,15 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
         session.close()
 
 
-def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, validator: StateValidator, procs, act, send,
+def security_events(t_s: float, alarms, who: str = "the conductor") -> list[Event]:
+    """SECURITY events (kind INFO: records.EventKind has no security kind yet) for rejected
+    messages, with the key, the reason and the counts in ``data``."""
+    return [Event(t_s, EventKind.INFO, (), a.message(who),
+                  data={"security": {"key": a.key_expr, "reason": a.reason, "new": a.new, "total": a.total}})
+            for a in alarms]
+
+
+def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, verifier, procs, act, send,
           log_dir: Path) -> int:
     from showctl.flightlog.writer import FlightLogWriter
     from showctl.ui.dashboard import Dashboard
@@ -355,6 +489,7 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, validator
                 on_ground = agents.on_ground.copy()
                 battery = agents.battery.copy()
             events.extend(new_events)
+            events.extend(security_events(t, verifier.rejections.alarms()))
             # liveness
             age = t - np.maximum(last_t, 0.0)  # READY stamps come before the start
             if t < 0:
@@ -437,11 +572,14 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, validator
     stopped = [names[i] for i in range(n) if final[i] == int(DroneMode.STOPPED)]
     summary = judge.acc.finish(time.monotonic() - wall0, len(landed), len(events))
     verdict = flight_verdict(summary, landed, [names[i] for i in np.flatnonzero(lost)], stopped=stopped)
-    rej = validator.n_rejected
+    rej = verifier.n_rejected
+    with agents.lock:
+        by_agents = int(agents.rejected_by_agents.sum())
     console.print(f"distributed show over at t = {t:.2f} s: landed {len(landed)}/{n}"
                   + (f"; LOST (check them!): {', '.join(names[i] for i in np.flatnonzero(lost))}" if lost.any() else "")
-                  + f"; state messages accepted {validator.accepted}, rejected {rej}"
-                  + (f" {dict(validator.rejected)}" if rej else "") + f"; conductor deadline misses {misses}",
+                  + f"; signed messages accepted {verifier.accepted}, rejected {rej}"
+                  + (f" {verifier.rejections.by_reason()}" if rej else "")
+                  + f"; agents rejected {by_agents}; conductor deadline misses {misses}",
                   highlight=False, markup=False, soft_wrap=True)  # one line: scripts and tests match it
     console.print(verdict.text, highlight=False, markup=False, soft_wrap=True)
     if cfg.log_path is not None:

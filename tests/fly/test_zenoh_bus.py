@@ -1,6 +1,7 @@
 """State messages over Zenoh on loopback: validation (invalid and spoofed messages), the bus, the
-agent's refusal of a wrong show or a wrong clock. Peer mode, multicast scouting off, one peer
-listening on a free loopback port, the others connected to it."""
+agent's refusal of a wrong show, a wrong clock, missing keys or an unsigned conductor. Peer mode,
+multicast scouting off, one peer listening on a free loopback port, the others connected to it.
+(The signed messages and the attacks: tests/security.)"""
 
 import json
 import math
@@ -24,14 +25,27 @@ def good(name="ben", index=1, t=1.0, seq=1, **over):
     return json.dumps(d).encode()
 
 
-def test_valid_message_accepted_then_timestamps_must_increase():
+def test_valid_message_accepted_then_show_time_must_increase():
     v = StateValidator(NAMES)
     assert v.check(state_key(P, "ben"), good()) is not None
     assert v.check(state_key(P, "ben"), good(t=1.0, seq=2)) is None  # same time
     assert v.check(state_key(P, "ben"), good(t=0.5, seq=3)) is None  # older
-    assert v.check(state_key(P, "ben"), good(t=2.0, seq=1)) is None  # replayed sequence number
-    assert v.check(state_key(P, "ben"), good(t=2.0, seq=4)) is not None
-    assert v.accepted == 2 and v.rejected["not increasing"] == 3
+    # order is by show time: sequence numbers are the signed envelope's window's (a seq of 2**62
+    # in one message used to lock a drone's true states out)
+    assert v.check(state_key(P, "ben"), good(t=2.0, seq=1)) is not None
+    assert v.check(state_key(P, "ben"), good(t=3.0, seq=4)) is not None
+    assert v.accepted == 3 and v.rejected["not newer"] == 2
+
+
+def test_a_stamp_far_ahead_of_the_show_clock_is_rejected_and_locks_nothing_out():
+    now = [10.0]
+    v = StateValidator(NAMES, now_s=lambda: now[0])
+    assert v.check(state_key(P, "ben"), good(t=1e9, seq=2**62)) is None
+    assert v.rejected["timestamp ahead of the show clock"] == 1
+    assert v.check(state_key(P, "ben"), good(t=10.4, seq=3)) is not None  # within the 0.5 s bound
+    assert v.check(state_key(P, "ben"), good(t=11.0, seq=4)) is None
+    now[0] = 11.0
+    assert v.check(state_key(P, "ben"), good(t=11.0, seq=4)) is not None
 
 
 @pytest.mark.parametrize("payload, reason", [
@@ -111,29 +125,66 @@ def test_bus_over_zenoh_shares_states_and_rejects_bad_ones():
         a.close()
 
 
-def _fake_conductor(session, hash_, offset_s=0.0):
+def _fake_conductor(session, keys, hash_, offset_s=0.0, signed=True):
+    """A conductor's sync queryable: signed with the conductor's key in ``keys`` (or not)."""
+    from showctl.security.envelope import Sealer
+    from showctl.security.keyring import load_keyring
+
+    sealer = Sealer(load_keyring(keys, "conductor").signing_key, hash_, 42)
+
     def on_query(q):
-        q.reply(SYNC_KEY, json.dumps({"hash": hash_, "wall_s": time.time() + offset_s}).encode())
+        nonce = json.loads(q.payload.to_bytes())["nonce"]
+        body = json.dumps({"hash": hash_, "wall_s": time.time() + offset_s, "nonce": nonce, "epoch": 42}).encode()
+        q.reply(SYNC_KEY, sealer.seal(SYNC_KEY, body) if signed else body)
 
     return session.declare_queryable(SYNC_KEY, on_query)
 
 
-@pytest.mark.parametrize("case", ["hash", "clock"])
-def test_agent_refuses_another_show_or_a_clock_too_far_off(hop_show, case):
+@pytest.fixture(scope="module")
+def hop_keys(tmp_path_factory, hop_show):
+    from showctl.security.keyring import make_keyring
+
+    d = tmp_path_factory.mktemp("keys") / "hop"
+    make_keyring(d, hop_show.drone_names, tls=False)
+    return d
+
+
+@pytest.mark.parametrize("case", ["hash", "clock", "unsigned"])
+def test_agent_refuses_another_show_a_clock_too_far_off_or_an_unsigned_conductor(hop_show, hop_keys, case):
     from showctl.runtime.agent import AgentConfig, run_agent
 
     ep = f"tcp/127.0.0.1:{free_port()}"
     cond = open_session([ep], [])
     try:
         h = hop_show.content_hash()
-        q = _fake_conductor(cond, "0" * 64 if case == "hash" else h, offset_s=0.0 if case == "hash" else 1.0)
+        q = _fake_conductor(cond, hop_keys, "0" * 64 if case == "hash" else h, offset_s=1.0 if case == "clock" else 0.0,
+                            signed=case != "unsigned")
         said = []
-        code = run_agent(hop_show, AgentConfig(drone="ben", connect=[ep], wait_s=5.0), log=said.append)
+        code = run_agent(hop_show, AgentConfig(drone="ben", connect=[ep], wait_s=2.0 if case == "unsigned" else 5.0,
+                                               key_dir=hop_keys), log=said.append)
         assert code == 2
-        assert ("hash mismatch" if case == "hash" else "clock offset") in " ".join(said)
+        want = {"hash": "hash mismatch", "clock": "clock offset", "unsigned": "with a reply signed by its key"}[case]
+        assert want in " ".join(said), said
         q.undeclare()
     finally:
         cond.close()
+
+
+def test_agent_refuses_to_start_without_its_keys(hop_show, hop_keys, tmp_path):
+    import os
+    import shutil
+
+    from showctl.runtime.agent import AgentConfig, run_agent
+
+    said = []
+    assert run_agent(hop_show, AgentConfig(drone="ben", connect=["tcp/127.0.0.1:9"], key_dir=None), log=said.append) == 2
+    assert "needs its keys" in said[-1]
+    open_keys = tmp_path / "k"
+    shutil.copytree(hop_keys, open_keys)
+    os.chmod(open_keys / "drones" / "ben" / "sign.key", 0o644)
+    assert run_agent(hop_show, AgentConfig(drone="ben", connect=["tcp/127.0.0.1:9"], key_dir=open_keys),
+                     log=said.append) == 2
+    assert "may be read by others" in said[-1] and "chmod 600" in said[-1]
 
 
 def test_an_agent_shares_down_only_when_its_drone_is_on_the_ground_after_its_show():
