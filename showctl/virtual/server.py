@@ -475,6 +475,10 @@ class VirtualDrones:
             if self._start_wall_s is None:
                 self._start_wall_s = self.clock()
             t = max(self.t_s, self.sim.t_s)
+            # SimFleet advances to a physics step up to 1e-6 steps *after* t (it rounds), then
+            # refuses a send at t (its tolerance is 1e-9 s): serve at that step instead
+            dt = self.sim.dt_s
+            t = max(t, dt * math.floor(t / dt + 1e-6))
             st = self.sim.read_state(t)
             est_p, est_v, fresh = self._estimate(t, st)
             gps_unix_s = self.unix_clock()

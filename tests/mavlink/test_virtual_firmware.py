@@ -810,3 +810,13 @@ def test_life_cycle_over_the_wire_guided_takeoff_land_disarm() -> None:
                                             Refusal.DISARM_IN_AIR: 1}
     finally:
         w.close()
+
+
+def test_serving_a_time_a_few_nanoseconds_before_a_physics_step_does_not_stop_the_server(wire: Wire) -> None:
+    """SimFleet rounds such a time up to the step and then refused the send at it: the server's
+    thread died (seen in the SITL conformance run at 49.27 s)."""
+    wire.now[0] += 49.27 - 3e-9
+    wire.vd.serve_once()
+    wire.now[0] += 0.01
+    wire.vd.serve_once()
+    assert wire.vd.t_s == pytest.approx(49.28)
