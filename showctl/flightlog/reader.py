@@ -2,13 +2,26 @@
 disk left.
 
 The file is framed record by record here (opcode, length, content) and each record parsed with
-the ``mcap`` record classes; every chunk's CRC and the show attachment's CRC are checked. A record
-that does not parse or check is skipped and reading resumes at the next chunk, metadata or
-attachment that does (found by scanning the bytes after the damage), so one damaged byte loses
-at most one chunk (≤ 0.25 s of show). A log without summary (the writer was killed) or cut short
-loads up to its last complete chunk. ``FlightLog.truncated`` then says data is missing,
-``truncation_reason`` what and ``missing_s`` the show-time ranges. (``make_reader`` raises
-``EndOfFile`` on such files, and ``StreamReader`` stops at the first damage, so neither is used.)
+the ``mcap`` record classes; every chunk's CRC, every attachment's CRC and every metadata
+record's own ``crc32`` (:func:`showctl.flightlog.schemas.metadata_checksum`) are checked. What a
+damaged byte costs (Decision):
+
+* a record with an intact frame that holds no tick (header, message and chunk indexes,
+  statistics, one of the two copies of the show or of a metadata record) is skipped and reading
+  goes on right behind it: nothing is lost, the show and metadata come from the copy that checks;
+* a damaged chunk, or a damaged length field that loses the framing, is skipped: reading resumes
+  at the next record that parses and checks — the next chunk from the summary's chunk index when
+  the summary's CRC checks, else found by scanning the bytes after the damage — so one damaged
+  byte loses at most one chunk (≤ 0.25 s of show);
+* damage after the data-end record (the summary) loses nothing; a magic damaged in one byte is
+  read on.
+
+A log without summary (the writer was killed) or cut short loads up to its last complete chunk.
+``FlightLog.truncated`` then says data is missing, ``truncation_reason`` what and ``missing_s``
+the show-time ranges: a damaged stretch between two ticks read is a missing range only when their
+tick numbers are not consecutive, and the writer's own ``log_gap`` notes (records it dropped when
+the disk did not keep up) are missing ranges too. (``make_reader`` raises ``EndOfFile`` on such
+files, and ``StreamReader`` stops at the first damage, so neither is used.)
 
 Speed: tick arrays arrive base64-encoded (see :mod:`showctl.flightlog.schemas`); the reader keeps
 the raw bytes of every tick per field and turns each field into one (T, N, ...) array with a

@@ -7,8 +7,9 @@ and flushes the file (``Writer.flush``, which writes the chunk in progress) ever
 ``flush_interval_s`` of show time (0.25 s) and at least every ``flush_every_ticks`` ticks (so a
 paused show clock cannot hold data back), and sizes the chunk limit from the data rate so no
 chunk ever holds more than about a second. A SIGKILL then loses at most the unflushed
-half-second; the reader recovers the rest from a file without summary. ``fsync=True`` also asks
-the OS to put each flush on disk (power loss), at a cost of a few ms per flush. The log is created
+quarter-second (in background mode also what the buffer still holds); the reader recovers the
+rest from a file without summary. ``fsync=True`` also asks the OS to put each flush on disk (power
+loss), at a cost of a few ms per flush. The log is created
 exclusively (``O_EXCL``, :func:`showctl.outputs.open_log_file`) at its final name and written in
 place: never over another file, never to a FIFO or a device.
 
@@ -103,14 +104,21 @@ class LogHealth:
     dropped_records: int
     last_t_s: float | None
 
-    def describe(self) -> str:
-        """One line for the crew, e.g. ``log incomplete: ends at 1.25 s (No space left on device)``."""
+    def describe(self, flight_end_s: float | None = None) -> str:
+        """One line for the crew, e.g. ``log incomplete: ends at 1.25 s of 60.65 s ([Errno 28] No
+        space left on device; 2364 records not written)``.
+
+        Args:
+            flight_end_s: show time the flight ended, s, to say how much of it the log holds.
+        """
         if self.ok:
             return "flight log complete"
+        of = "" if flight_end_s is None or not math.isfinite(flight_end_s) else f" of {flight_end_s:.2f} s"
         if self.error is not None:
-            ends = "before its first tick" if self.last_t_s is None else f"at {self.last_t_s:.2f} s"
+            ends = "before its first tick" if self.last_t_s is None else f"at {self.last_t_s:.2f} s{of}"
             return f"log incomplete: ends {ends} ({self.error}; {self.dropped_records} records not written)"
-        return (f"log incomplete: {self.dropped_records} records dropped (the disk did not keep up); "
+        during = "" if not of else f" during the{of[3:]} flight"
+        return (f"log incomplete: {self.dropped_records} records dropped{during} (the disk did not keep up); "
                 "the report names the missing time ranges")
 
 
