@@ -195,10 +195,11 @@ class FlightLogWriter:
         overwrite: replace an existing regular file at ``path``.
         stream: write to this open binary file instead of creating ``path`` (it must support
             ``write``, ``flush`` and ``tell``; ``path`` then only names the log in messages).
-        on_error: called with one line of text when trouble starts, never from the producer's
-            thread: once at the first write error (from the writer thread; inline, from the
-            failing call just before it raises) and once when records are first dropped because
-            the buffer is full (from a short-lived notifier thread).
+        on_error: called with one line of text when trouble starts: once at the first write
+            error and once when records are first dropped because the buffer is full. In
+            background mode never from the producer's thread (the writer thread, resp. a
+            short-lived notifier thread, calls it); inline, the failing call does, just before it
+            raises. An exception in it is ignored.
         buffer_ops: capacity of the background buffer in operations (a tick is one, plus one
             display message at 10 Hz and a flush every 10 ticks): 256 hold about 5 s at 40 Hz.
             A SIGKILL loses at most what is buffered and not yet flushed.

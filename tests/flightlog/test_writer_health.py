@@ -179,6 +179,7 @@ def test_enospc_stops_writing_counts_and_tells_once(tmp_path: Path) -> None:
     assert h.dropped_records == N_PRODUCED + 2  # every later tick and both events
     assert sink.writes_after_failure <= 2  # it stopped writing (the failed flush, at most its retry)
     assert "log incomplete: ends at 1.23 s" in h.describe()
+    assert h.describe(flight_end_s=300.0).startswith("log incomplete: ends at 1.23 s of 300.00 s (")
     log = read_log(path)
     assert log.n_ticks == 50 and log.truncated
     assert log.missing_s[-1] == (log.t_s[-1], math.inf)
