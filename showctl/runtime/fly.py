@@ -236,6 +236,15 @@ class FlyResult:
     left_armed: list[str] = field(default_factory=list)
     """Vehicles showctl armed that still said armed at the end."""
     stopped: list[str] = field(default_factory=list)
+    log_health: Any = None
+    """The flight log writer's :class:`~showctl.flightlog.writer.LogHealth` at the end (None
+    without a log): an incomplete log fails the run (:attr:`ok`) beside a flown show."""
+    end_s: float = math.nan
+    """Show time of the last tick."""
+
+    @property
+    def log_ok(self) -> bool:
+        return self.log_health is None or bool(self.log_health.ok)
 
     @property
     def verdict(self) -> FlightVerdict:
@@ -244,9 +253,9 @@ class FlyResult:
 
     @property
     def ok(self) -> bool:
-        """The show was flown: all took off, tracked within the bound, held the hard limits,
-        landed and disarmed; none lost or released."""
-        return self.verdict.flown
+        """The show was flown (all took off, tracked within the bound, held the hard limits,
+        landed and disarmed; none lost or released) and its flight log is complete."""
+        return self.verdict.flown and self.log_ok
 
 
 class FlySession:
@@ -287,6 +296,9 @@ class FlySession:
         n = show.n_drones
         self._land_best_z = np.full(n, np.inf)
         self._land_since = np.full(n, np.nan)
+        self._next_log_check_s = -math.inf
+        self._log_alarmed = False
+        self._dead_writer = None
 
     # --- any thread -----------------------------------------------------------------------------
     def submit(self, action: OperatorAction) -> None:
@@ -308,11 +320,32 @@ class FlySession:
                 self.writer.write_tick(rec)
         except Exception as exc:  # the log must never stop the show
             w, self.writer = self.writer, None
-            self._event(rec.t_s if rec is not None else math.nan, EventKind.INFO, f"flight log stopped: {exc}")
+            self._dead_writer = w
+            msg = f"flight log stopped: {exc}"
+            self._event(rec.t_s if rec is not None else math.nan, EventKind.INFO, msg)
+            self.telemetry.publish(extra={**self.telemetry.view().extra, "log_alarm": msg})
             try:
                 w.close()
             except Exception:
                 pass
+            return
+        if rec is not None and rec.t_s >= self._next_log_check_s:
+            self._next_log_check_s = rec.t_s + 1.0
+            self._check_log(rec.t_s)
+
+    def _check_log(self, t_s: float) -> None:
+        """Once a second of show time: a writer that lost records or hit a write error is an event
+        and a dashboard alarm (once), never an exception in the loop."""
+        health = getattr(self.writer, "health", None)
+        if not callable(health) or self._log_alarmed:
+            return
+        h = health()
+        if h.ok:
+            return
+        self._log_alarmed = True
+        msg = h.describe()
+        self._event(t_s, EventKind.INFO, f"flight log: {msg}")
+        self.telemetry.publish(extra={**self.telemetry.view().extra, "log_alarm": msg})
 
     def _take_actions(self, t_s: float) -> None:
         if self.key_source is not None and self.keys is not None:
@@ -372,9 +405,12 @@ class FlySession:
             raise
         finally:
             self._log(None)
+            writer = self.writer if self.writer is not None else self._dead_writer
             if self.writer is not None:
                 self.writer.close()
             self.telemetry.publish(phase="done")
+        health = getattr(writer, "health", None)
+        log_health = health() if callable(health) else None
         assert runner.summary is not None
         names = show.drone_names
         state = runner.last_state
@@ -390,10 +426,10 @@ class FlySession:
         if callable(wait_disarmed):  # "landed" means disarmed for a real vehicle
             left_armed = list(wait_disarmed(self.options.disarm_timeout_s))
             landed = [n for n in landed if n not in left_armed]
-        log_path = getattr(self.writer, "path", None)
+        log_path = getattr(writer, "path", None)
         return FlyResult(runner.summary, runner.events, landed, lost, log_path, self.quitting,
                          self.clock.percentile_ms(50), self.clock.percentile_ms(99), self.clock.percentile_ms(100),
-                         released, left_armed, stopped)
+                         released, left_armed, stopped, log_health, float(runner.summary.duration_s))
 
 
 def _emergency_land(fleet: Fleet) -> None:

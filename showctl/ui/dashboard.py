@@ -67,9 +67,11 @@ def status_line(view: LiveView) -> str:
     near_s = f"{near.min():.2f} m" if near.size else "—"
     ran = rec.status != int(LPStatus.NOT_RUN)
     solve = f"{rec.solve_time_s[ran].max() * 1e3:.2f} ms" if ran.any() else "—"
+    alarm = view.extra.get("log_alarm")
     return (f"{clock_text(view)} | {view.phase} | {mode_s} | links {int(np.sum(link))}/{rec.n_drones} | "
             f"localized {int(np.sum(rec.localized))}/{rec.n_drones} | nearest {near_s} | "
-            f"max err {np.nanmax(err) if np.isfinite(err).any() else float('nan'):.2f} m | LP max {solve}")
+            f"max err {np.nanmax(err) if np.isfinite(err).any() else float('nan'):.2f} m | LP max {solve}"
+            + (f" | LOG: {alarm}" if alarm else ""))
 
 
 def render(view: LiveView, max_rows: int = 60, n_events: int = 8):
@@ -77,6 +79,9 @@ def render(view: LiveView, max_rows: int = 60, n_events: int = 8):
     head = Text(f"showctl fly — {view.show.name}   {clock_text(view)}   [{view.phase}]", style="bold")
     rec = view.record
     parts: list = [head]
+    alarm = view.extra.get("log_alarm")
+    if alarm:  # the flight log stopped or drops records: the crew must know while flying
+        parts.append(Text(f"LOG: {alarm}", style="bold red"))
     if rec is not None:
         link, batt, judge, err = _rows(view)
         t = Table(box=None, pad_edge=False, header_style="bold")
