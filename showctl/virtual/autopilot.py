@@ -15,8 +15,10 @@ ArduCopter's source (``../shared/sitl/README.md``):
   boot), at ``estimator_start_s`` the horizontal position (SITL: "EKF3 IMU0 is using GPS" at
   about 40 s). Before the first, arming fails ("Arm: AHRS: EKF3 still initialising"); between
   them arming works only in a mode that needs no position (STABILIZE, ALT_HOLD, GUIDED_NOGPS):
-  in GUIDED or LOITER it fails with "Arm: Need Position Estimate", and the SYS_STATUS pre-arm
-  bit follows the mode the vehicle is in (:meth:`VirtualAutopilot.prearm_ok`). An armed vehicle
+  in GUIDED or LOITER it fails with "Arm: Need Position Estimate". The SYS_STATUS pre-arm bit
+  is the result of checks for the mode the vehicle is in, run once a second (``AP_Arming::update``
+  at 1 Hz: measured, the bit still clear in GUIDED just after EKF3 had a position and the arming
+  passed; :attr:`VirtualAutopilot.prearm_bit`), while arming runs them at once. An armed vehicle
   cannot enter GUIDED, LOITER, RTL, BRAKE or SMART_RTL without the position (disarmed, any mode
   is accepted, as on SITL);
 - MAVLink 2 signing: SETUP_SIGNING stores the key and its timestamp for the process lifetime
@@ -98,6 +100,8 @@ class VirtualAutopilot:
             (pre-arm passes in every mode).
         attitude_ready_s: simulated time from which the attitude and sensor checks pass
             (arming in STABILIZE, ALT_HOLD and GUIDED_NOGPS); None: ``estimator_start_s``.
+        prearm_check_period_s: the periodic pre-arm checks behind the SYS_STATUS bit run this
+            often (1 s, ``AP_Arming::update``).
         max_tilt_rad: tilt the vehicle's own position and velocity controllers may use.
         max_yaw_rate_radps: yaw rate its heading controller may use.
         land_detect_s: on the ground this long before the landing is detected (measured on
@@ -126,6 +130,7 @@ class VirtualAutopilot:
     velocity_gain_rad_per_mps: float = 0.2
     takeoff_spool_s: float = 3.0
     attitude_ready_s: float | None = None
+    prearm_check_period_s: float = 1.0
     # --- state (read by the server and by tests) ---------------------------------------------
     custom_mode: int = ap.STABILIZE
     armed: bool = False
@@ -151,6 +156,8 @@ class VirtualAutopilot:
     refusal_counts: Counter = field(default_factory=Counter)
     statustexts: list[tuple[int, str]] = field(default_factory=list)
     """STATUSTEXT (severity, text) waiting to be sent; the server empties it."""
+    prearm_bit: bool = False
+    """The last periodic pre-arm result (MAV_SYS_STATUS_PREARM_CHECK in SYS_STATUS)."""
     signing_key: bytes | None = None
     """The MAVLink 2 signing key (32 bytes) set by SETUP_SIGNING; None: signing off."""
     signing_key_timestamp: int = 0
@@ -160,6 +167,7 @@ class VirtualAutopilot:
     _t_last_s: float = -math.inf
     _dt_s: float = 0.0
     _vel_integral: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    _next_prearm_check_s: float = -math.inf
 
     # --- derived -------------------------------------------------------------------------------
     @property
@@ -541,6 +549,7 @@ class VirtualAutopilot:
         if self.armed and self.home_enu_m is None:
             self.home_enu_m = p.copy()
         self._land_detector(t_s, on_ground)
+        self._prearm_checks(t_s)
         if (self.armed and self.flight == "ground" and self.target_kind == "angle"
                 and self.custom_mode in ap.GUIDED_MODES and self.target[2] > 0.0
                 and t_s - self.target_s <= self.params.get("GUID_TIMEOUT", 3.0)):
@@ -551,6 +560,12 @@ class VirtualAutopilot:
         if not self.armed or self.flight in ("ground", "stopped"):
             return np.array([0.0, 0.0, -1.0, 0.0])
         return self._fly(t_s, p, v)
+
+    def _prearm_checks(self, t_s: float) -> None:
+        """``AP_Arming::update``: the periodic checks behind the SYS_STATUS bit."""
+        if t_s >= self._next_prearm_check_s:
+            self.prearm_bit = self.prearm_ok(t_s)
+            self._next_prearm_check_s = t_s + self.prearm_check_period_s
 
     def _land_detector(self, t_s: float, on_ground: bool) -> None:
         if self.flight == "stopped":

@@ -11,7 +11,7 @@ Streams, as the SITL firmware on SERIAL1: only HEARTBEAT (1 Hz) until asked.
 −1 = off) is ACKed ACCEPTED and starts the stream; ``MAV_CMD_REQUEST_MESSAGE`` (param1 id) is
 ACKed ACCEPTED and sends the message once. Unknown ids: DENIED (interval) and FAILED (request),
 as measured on SITL. Messages: SYS_STATUS (bit 28,
-pre-arm check, healthy once the estimator is ready), ATTITUDE, LOCAL_POSITION_NED,
+pre-arm check: the autopilot's 1 Hz checks for the mode it is in), ATTITUDE, LOCAL_POSITION_NED,
 GLOBAL_POSITION_INT, GPS_GLOBAL_ORIGIN, BATTERY_STATUS, AUTOPILOT_VERSION (request only),
 EKF_STATUS_REPORT, HOME_POSITION, EXTENDED_SYS_STATE. ``streams_on_boot=True`` streams the old
 set at the constructor's rates from the start instead (not firmware-like).
@@ -673,7 +673,7 @@ class VirtualDrones:
         (e.g. no origin)."""
         i, pilot = v.index, v.autopilot
         boot_ms = int(round((t + v.boot_offset_s) * 1000.0))
-        prearm = pilot.prearm_ok(t)
+        prearm = pilot.prearm_bit
         started = t >= pilot.estimator_start_s
         if msg_id == ap.MSG_HEARTBEAT:
             # 89 disarmed, 217 armed, whatever the mode (measured on SITL)
@@ -752,7 +752,7 @@ class VirtualDrones:
                 mav.battery_status_send(0, 0, 0, 32767, [65535] * 10, -1, -1, -1, pct)
             else:
                 health = ap.SENSORS_PRESENT & ~ap.SENSOR_PREARM_CHECK
-                if prearm:  # the checks for the mode the vehicle is in
+                if prearm:  # the 1 Hz checks for the mode the vehicle is in
                     health |= ap.SENSOR_PREARM_CHECK
                 if not started:
                     health &= ~(ap.SENSOR_GPS | ap.SENSOR_AHRS)

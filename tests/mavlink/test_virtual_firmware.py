@@ -189,6 +189,24 @@ def test_attitude_before_position_arms_only_where_no_position_is_needed() -> Non
     assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_ACCEPTED
 
 
+def test_the_prearm_bit_is_the_last_of_the_checks_run_once_a_second() -> None:
+    """AP_Arming::update runs at 1 Hz: on SITL the bit was still clear in GUIDED just after EKF3
+    had a position, while the arming (checked at once) passed."""
+    r = Rig(estimator_start_s=2.5, attitude_ready_s=0.5)
+    assert r.mode(ap.GUIDED) == ap.MAV_RESULT_ACCEPTED
+    bits = []
+    r.run(4.0, each=lambda rig: bits.append((round(rig.t, 2), rig.ap.prearm_bit)))
+    first = next(t for t, b in bits if b)
+    assert 2.5 <= first < 3.5 + DT_S  # the first check at or after the estimator's start
+    flips = [k for k in range(1, len(bits)) if bits[k][1] != bits[k - 1][1]]
+    assert len(flips) == 1
+    r2 = Rig(estimator_start_s=2.5, attitude_ready_s=0.5)
+    r2.mode(ap.GUIDED)
+    r2.until(lambda rig: rig.ap.prearm_ok(rig.t), 5.0)
+    assert not r2.ap.prearm_bit  # the bit lags (checks at 0, 1, 2, 3 s) ...
+    assert r2.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, *ARM) == ap.MAV_RESULT_ACCEPTED  # ... arming does not
+
+
 def test_force_arm_skips_the_prearm_checks() -> None:
     r = Rig(estimator_start_s=5.0)
     assert r.cmd(ap.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, ap.FORCE_ARM_MAGIC) == ap.MAV_RESULT_ACCEPTED
@@ -815,8 +833,8 @@ def test_life_cycle_over_the_wire_guided_takeoff_land_disarm() -> None:
 def test_serving_a_time_a_few_nanoseconds_before_a_physics_step_does_not_stop_the_server(wire: Wire) -> None:
     """SimFleet rounds such a time up to the step and then refused the send at it: the server's
     thread died (seen in the SITL conformance run at 49.27 s)."""
-    wire.now[0] += 49.27 - 3e-9
+    wire.now[0] += 0.27 - 3e-9  # 0.6 µ-steps before the 54th 200 Hz step
     wire.vd.serve_once()
     wire.now[0] += 0.01
     wire.vd.serve_once()
-    assert wire.vd.t_s == pytest.approx(49.28)
+    assert wire.vd.t_s == pytest.approx(0.28)
