@@ -23,6 +23,18 @@ def hop_show():
     return load_show(HOP)
 
 
+@pytest.fixture(scope="session")
+def flown_short(short_show):
+    """short_5 flown once to the end on ideal virtual drones (FastClock): (session, records, result).
+
+    Shared by the tests that only read a whole, undisturbed flight (its records and last state are
+    not changed by them); about 750 ticks of closed loop, so it is flown once per test session."""
+    rec = Recorder()
+    session = make_session(short_show, on_tick=rec)
+    result = session.run()
+    return session, rec.recs, result
+
+
 def make_session(show, clock=None, keys=None, faults="ideal", options=None, setup=None, **kw):
     """A FlySession on virtual drones (FastClock unless a clock is given; no log)."""
     from showctl.control import ControllerConfig, LPController

@@ -1,4 +1,7 @@
-"""The dashboard's renderings (pure) and the plain-line mode on a non-terminal."""
+"""The dashboard's renderings (pure) and the plain-line mode on a non-terminal.
+
+The renderings read the one undisturbed short_5 flight (``flown_short``, flown once); the plain
+mode prints while a flight runs, the shortest one (hop_5)."""
 
 import io
 
@@ -11,15 +14,8 @@ from showctl.ui.dashboard import Dashboard, active_text, render, status_line
 from tests.fly.conftest import Recorder, make_session
 
 
-def _flown(show):
-    rec = Recorder()
-    s = make_session(show, on_tick=rec)
-    s.run()
-    return s, rec.recs
-
-
-def test_render_shows_every_column_and_the_event_feed(short_show):
-    s, recs = _flown(short_show)
+def test_render_shows_every_column_and_the_event_feed(short_show, flown_short):
+    s, recs, _ = flown_short
     mid = recs[len(recs) // 2]
     tel = LiveTelemetry(short_show)
     events = [Event(mid.t_s, EventKind.OPERATOR, (1,), "hold ben")]
@@ -33,8 +29,8 @@ def test_render_shows_every_column_and_the_event_feed(short_show):
     assert short_show.music.format(mid.t_s) in out
 
 
-def test_status_line_and_active_letters(short_show):
-    s, recs = _flown(short_show)
+def test_status_line_and_active_letters(short_show, flown_short):
+    s, recs, _ = flown_short
     tel = LiveTelemetry(short_show)
     tel.publish(recs[-1], s.runner.last_state, phase="done")
     line = status_line(tel.view())
@@ -42,12 +38,12 @@ def test_status_line_and_active_letters(short_show):
     assert active_text(1 | 16) == "PG" and active_text(0) == "·"
 
 
-def test_plain_mode_prints_status_lines_and_events_on_a_non_terminal(short_show):
+def test_plain_mode_prints_status_lines_and_events_on_a_non_terminal(hop_show):
     buf = io.StringIO()
     console = Console(file=buf, width=200)
     assert not console.is_terminal
     rec = Recorder()
-    s = make_session(short_show, on_tick=rec)
+    s = make_session(hop_show, on_tick=rec)
     dash = Dashboard(s.telemetry, console=console, period_s=0.01)
     assert not dash.live_mode
     dash.start()

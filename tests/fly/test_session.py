@@ -1,4 +1,9 @@
-"""FlySession on virtual drones: keys, quit, failsafes (FastClock or a fake clock: no sleeps)."""
+"""FlySession on virtual drones: keys, quit, failsafes (FastClock or a fake clock: no sleeps).
+
+Each run is hundreds of closed-loop ticks, so a test flies the shortest show that shows its
+behaviour: hop_5 (take off, hold a bar, land; 10.5 s) where the drones only need to be in the air,
+short_5 (a ring; 18.5 s) where they must be moving along their trajectories (resume, deadline
+misses). The undisturbed short_5 flight is flown once (``flown_short``)."""
 
 import numpy as np
 import pytest
@@ -16,13 +21,11 @@ def by_time(recs, t):
     return next(r for r in recs if r.t_s >= t - 1e-9)
 
 
-def test_whole_show_lands_everyone(short_show):
-    rec = Recorder()
-    s = make_session(short_show, on_tick=rec)
-    res = s.run()
+def test_whole_show_lands_everyone(short_show, flown_short):
+    _, recs, res = flown_short
     assert res.ok and len(res.landed) == 5 and not res.lost
-    assert np.all(rec.recs[-1].mode == LANDED)
-    assert rec.recs[-1].t_s >= short_show.end_s
+    assert np.all(recs[-1].mode == LANDED)
+    assert recs[-1].t_s >= short_show.end_s
 
 
 def test_hold_then_resume_rejoins_at_a_bounded_speed(short_show):
@@ -74,9 +77,9 @@ def test_quit_lands_everyone_then_ends_before_the_show_end(short_show):
     assert np.all(last.mode == LANDED) and np.all(s.runner.last_state.on_ground)
 
 
-def test_per_drone_hold_and_land(short_show):
+def test_per_drone_hold_and_land(hop_show):
     rec = Recorder()
-    s = make_session(short_show, keys=[(6.0, "1h"), (7.0, "3l")], on_tick=rec)
+    s = make_session(hop_show, keys=[(6.0, "1h"), (7.0, "3l")], on_tick=rec)
     res = s.run()
     r = by_time(rec.recs, 7.1)
     assert r.mode[1] == HOLD and r.mode[3] == LANDING
@@ -84,9 +87,9 @@ def test_per_drone_hold_and_land(short_show):
     assert res.ok  # the held drone is landed in place after the show
 
 
-def test_emergency_stop_needs_confirmation_and_cuts_motors(short_show):
+def test_emergency_stop_needs_confirmation_and_cuts_motors(hop_show):
     rec = Recorder()
-    s = make_session(short_show, keys=[(5.0, "!"), (5.5, "x"), (6.0, "2!"), (6.5, "!")], on_tick=rec)
+    s = make_session(hop_show, keys=[(5.0, "!"), (5.5, "x"), (6.0, "2!"), (6.5, "!")], on_tick=rec)
     res = s.run()
     assert np.all(by_time(rec.recs, 6.2).mode == SHOW)  # cancelled, then not yet confirmed
     r = by_time(rec.recs, 6.6)
@@ -97,15 +100,15 @@ def test_emergency_stop_needs_confirmation_and_cuts_motors(short_show):
     assert any("EMERGENCY STOP" in e.message for e in res.events)
 
 
-def test_stop_all(short_show):
-    s = make_session(short_show, keys=[(6.0, "!!")])
+def test_stop_all(hop_show):
+    s = make_session(hop_show, keys=[(6.0, "!!")])
     res = s.run()
     assert np.all(s.runner.mode == STOPPED) and len(res.landed) == 5
 
 
-def test_lost_link_is_reported_and_the_others_keep_clear(short_show):
+def test_lost_link_is_reported_and_the_others_keep_clear(hop_show):
     rec = Recorder()
-    s = make_session(short_show, on_tick=rec, setup=lambda f: f.stop_responding(2, 6.0, "hover", link_lost=True))
+    s = make_session(hop_show, on_tick=rec, setup=lambda f: f.stop_responding(2, 6.0, "hover", link_lost=True))
     res = s.run()
     assert [e for e in res.events if e.kind == EventKind.LINK_LOST and 2 in e.drones]
     assert res.lost == ["cleo"] and not res.ok
@@ -163,7 +166,7 @@ def test_a_missed_deadline_reuses_the_command_once_then_hovers(short_show):
     assert res.ok
 
 
-def test_actions_from_another_thread_reach_every_drone_within_one_tick(short_show):
+def test_actions_from_another_thread_reach_every_drone_within_one_tick(hop_show):
     rec = Recorder()
     sent = {}
 
@@ -173,7 +176,7 @@ def test_actions_from_another_thread_reach_every_drone_within_one_tick(short_sho
             sent["t"] = r.t_s
             session.submit(OperatorAction("land"))
 
-    s = make_session(short_show, on_tick=on_tick)
+    s = make_session(hop_show, on_tick=on_tick)
     s.run()
     nxt = [r for r in rec.recs if r.t_s > sent["t"]][0]
     assert np.all(nxt.mode == LANDING)
