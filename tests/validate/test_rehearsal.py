@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 from typer.testing import CliRunner
 
 from showctl.choreo import load_show
@@ -13,24 +14,26 @@ SHOWS = Path(__file__).resolve().parents[2] / "shows"
 
 
 def test_rehearsal_of_paper_fig6_finds_positive_delta_d():
+    # one run of the 25 s show (about 1000 ticks); the runs' bookkeeping is tested below
     show = load_show(SHOWS / "paper_fig6_safe_distance.yaml")
-    res = rehearse(show, 2, faults="paper", seed=0, processes=2)
-    assert [r.seed for r in res.runs] == [0, 1]
+    res = rehearse(show, 1, faults="paper", seed=0, processes=1)
+    assert [r.seed for r in res.runs] == [0] and res.complete
     assert res.worst_d_safe_violation_m > 0.0
     assert res.recommended_inflation_m == res.worst_d_safe_violation_m
     assert res.p99_d_safe_violation_m is None  # fewer than 100 runs: no percentile
     assert res.hard_limits_held
-    # each run is reproducible by its seed
-    again = rehearse(show, 1, faults="paper", seed=1, processes=1)
-    assert again.runs[0].d_safe_violation_m == res.runs[1].d_safe_violation_m
 
 
-def test_validate_rehearse_json():
-    r = CliRunner().invoke(app, ["validate", str(SHOWS / "paper_fig6_safe_distance.yaml"), "--rehearse", "1",
+def test_validate_rehearse_json(tmp_path):
+    # a real (not replaced) rehearsal through the CLI, of the cheapest show that flies (fig. 6
+    # costs six times the ticks and is not statically clear)
+    show = _up_and_down_pair().save(tmp_path / "up_and_down.showc")
+    r = CliRunner().invoke(app, ["validate", str(show), "--rehearse", "1",
                                  "--faults", "lab", "--json", "--processes", "1"])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
-    assert data["rehearsal"]["n_runs"] == 1
+    assert data["rehearsal"]["n_runs"] == 1 and data["rehearsal"]["n_flown"] == 1
+    assert data["rehearsal"]["faults"] == "lab" and data["rehearsal"]["hard_limits_held"] is True
     assert data["rehearsal"]["worst_d_safe_violation_m"] >= 0
 
 
@@ -49,6 +52,32 @@ from showctl.errors import SolverError  # noqa: E402
 from showctl.validate import rehearsal as rehearsal_mod  # noqa: E402
 
 from .shows import hover, make_show  # noqa: E402
+
+
+def _up_and_down_pair():
+    """Two drones 3 m apart climb to 0.8 m in 2 s and land in 2 s (0.75 m/s at most, within the
+    profile's climb and descent speeds): ground to ground, so a run ends at 4 s (a show ending in
+    the air is flown 8 s longer, until the simulation's settle time)."""
+    from showctl.scenarios.waypoints import min_jerk_trajectory
+
+    trajs = [min_jerk_trajectory(np.array([0.0, 2.0, 4.0]), np.array([[x, 0, 0, 0], [x, 0, 0.8, 0], [x, 0, 0, 0]], float))
+             for x in (0.0, 3.0)]
+    return make_show(trajs)
+
+
+def test_rehearsal_runs_in_processes_and_each_run_is_reproducible_by_its_seed():
+    show = _up_and_down_pair()
+    res = rehearse(show, 2, faults="paper", seed=0, processes=2)
+    assert [r.seed for r in res.runs] == [0, 1] and res.complete
+    assert res.runs[0] != res.runs[1]  # the seeds draw different noise
+    assert res.worst_d_safe_violation_m == max(r.d_safe_violation_m for r in res.runs)
+    assert res.worst_min_separation_m == min(r.min_separation_m for r in res.runs)
+    assert res.worst_tracking_m == max(r.tracking_max_m for r in res.runs)
+    assert res.hard_limits_held == all(r.hard_limits_ok for r in res.runs)
+    assert res.p99_d_safe_violation_m is None  # fewer than 100 runs: no percentile
+    # each run is reproducible by its seed, in this process as in a worker
+    again = rehearse(show, 1, faults="paper", seed=1, processes=1)
+    assert again.runs[0] == res.runs[1]
 
 
 def _quiet_run(args):  # a run that finds nothing: Δd 0, hard limits held
