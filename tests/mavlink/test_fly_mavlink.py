@@ -1,4 +1,8 @@
-"""Issue 7 item 7: a shortened 5-drone show flown in real time through MAVLink virtual drones."""
+"""Issue 7 item 7: a shortened 5-drone show flown in real time through MAVLink virtual drones.
+
+Real time is the point here (the fleet's links, the vehicles' own clocks), so the flight costs its
+show's length in wall time: the quick command flies hop_5 (take off, hold, land: 10.5 s), the
+full command also short_5 (a ring, 18.5 s: horizontal flight over MAVLink, in attitude mode)."""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from showctl.choreo import load_show
@@ -16,11 +21,13 @@ from showctl.records import DroneMode
 from .conftest import free_udp_ports
 from showctl.virtual.server import VirtualDrones, fleet_yaml
 
-SHOW = Path(__file__).resolve().parents[1] / "fly" / "short_5.yaml"
+FLY = Path(__file__).resolve().parents[1] / "fly"
 
 
-def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path) -> None:
-    show = load_show(SHOW)
+@pytest.mark.parametrize("name", ["hop_5", pytest.param("short_5", marks=pytest.mark.slow)])
+def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path, name: str) -> None:
+    show_file = FLY / f"{name}.yaml"
+    show = load_show(show_file)
     port = free_udp_ports(show.n_drones)
     fleet_file = tmp_path / "fleet.yaml"
     fleet_file.write_text(fleet_yaml(show.n_drones, port, names=show.drone_names))
@@ -30,7 +37,7 @@ def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path) -> None:
     params = {"FS_GCS_ENABLE": 5.0, "BATT_FS_LOW_ACT": 1.0, "BATT_FS_CRT_ACT": 1.0}
     with VirtualDrones(show.n_drones, port, faults="lab", seed=1, homes_m=show.homes_m, initial_yaw_rad=yaw0,
                        params=params, estimator_start_s=0.3) as vd:
-        r = CliRunner().invoke(app, ["fly", str(SHOW), "--fleet", str(fleet_file), "--no-dashboard",
+        r = CliRunner().invoke(app, ["fly", str(show_file), "--fleet", str(fleet_file), "--no-dashboard",
                                      "--countdown", "1", "--log", str(log)])
         armed = [vd.autopilot(i).armed for i in range(show.n_drones)]
     assert "Traceback" not in r.output
@@ -46,5 +53,5 @@ def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path) -> None:
     last_mode = data.mode[-1]
     assert np.all(np.isin(last_mode, [int(DroneMode.LANDED)])), last_mode
     airborne = data.est_pose[:, :, 2].max(axis=0)
-    assert np.all(airborne > 1.0)  # every drone took off and flew the ring
+    assert np.all(airborne > 1.0)  # every drone took off (to 1.2 m in both shows)
     assert float(np.nanmin(data.nearest_m[data.t_s > 1.0])) >= show.stage.min_separation_m

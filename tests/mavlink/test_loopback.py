@@ -76,8 +76,11 @@ def test_connect_reads_speeds_arm_takeoff_hover_land() -> None:
         with pytest.raises(FleetError, match="disarm refused"):
             fleet.disarm([0])  # in the air: the vehicle refuses
         fleet.land()
+        # LAND mode from ~0.8 m: 0.5 m/s down, landed 1.5 s after touch-down, disarmed 0.5 s later,
+        # seen in the next 1 Hz HEARTBEAT: 4.5 s on a quiet machine, so 6 s failed on shared cores
+        # (a stalled climb loop leaves the drones higher). An upper bound, not a timing claim.
         assert wait_for(lambda: state(fleet).on_ground.all() and not any(
-            fleet.armed(i) for i in range(3)), 6.0)
+            fleet.armed(i) for i in range(3)), 20.0)
 
 
 def test_tilt_fwd_at_a_yaw_moves_the_drone_along_its_nose() -> None:
