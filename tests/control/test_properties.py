@@ -191,14 +191,32 @@ def _assert_within_limits(command: np.ndarray, prof: PlatformProfile) -> None:
     assert np.all(np.abs(command[:, 3]) <= prof.max_yaw_rate_radps * (1 + 1e-12) + 1e-12)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-@given(inp=_wild_step(), prof=_profile(), backend=st.sampled_from(["highs", "vertex"]),
-       model=st.sampled_from(["velocity", "position"]), peer_model=st.sampled_from(["static", "relative", "reciprocal"]),
-       avoidance=st.sampled_from(["none", "orca"]), prune=st.booleans(), fence=st.booleans())
+_ANY_INPUT = dict(inp=_wild_step(), prof=_profile(), backend=st.sampled_from(["highs", "vertex"]),
+                  model=st.sampled_from(["velocity", "position"]),
+                  peer_model=st.sampled_from(["static", "relative", "reciprocal"]),
+                  avoidance=st.sampled_from(["none", "orca"]), prune=st.booleans(), fence=st.booleans())
+_ANY_INPUT_HEALTH = [HealthCheck.too_slow, HealthCheck.filter_too_much]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=_ANY_INPUT_HEALTH)
+@given(**_ANY_INPUT)
 def test_any_input_gives_finite_commands_within_the_hard_limits(inp, prof, backend, model, peer_model, avoidance,
                                                                 prune, fence):
     # NaN, inf and 1e300 in states, setpoints, peers and limits: never a non-finite command, never
-    # one outside the profile's limits, never an exception (issue 15, defect 4)
+    # one outside the profile's limits, never an exception (issue 15, defect 4). 40 examples here
+    # (about 65 ms each), 400 in the slow twin below.
+    _check_any_input(inp, prof, backend, model, peer_model, avoidance, prune, fence)
+
+
+@pytest.mark.slow
+@settings(max_examples=400, deadline=None, suppress_health_check=_ANY_INPUT_HEALTH)
+@given(**_ANY_INPUT)
+def test_many_inputs_give_finite_commands_within_the_hard_limits(inp, prof, backend, model, peer_model, avoidance,
+                                                                 prune, fence):
+    _check_any_input(inp, prof, backend, model, peer_model, avoidance, prune, fence)
+
+
+def _check_any_input(inp, prof, backend, model, peer_model, avoidance, prune, fence):
     cfg = ControllerConfig(profile=prof, safety_model=model, peer_model=peer_model, avoidance=avoidance,
                            prune_redundant=prune, d_safe_m=1.5,
                            fence=Geofence(min_m=(-8, -8, 0.5), max_m=(8, 8, 9)) if fence else None)
