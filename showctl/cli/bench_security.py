@@ -18,8 +18,9 @@ def bench_security(
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:
     """Ed25519 sign/verify, a state message sent and received signed vs unsigned (medians, µs),
-    the cheap rejections, and the CPU an agent and the conductor spend verifying at 40 Hz
-    against the budget (10 % of one core for 16 peers within an agent's verify radius)."""
+    the cheap rejections, and the CPU an agent and the conductor spend on signatures at 40 Hz
+    (over tcp/ and over mutual TLS) against the budget (10 % of one core for 16 peers within an
+    agent's verify radius, over tcp/)."""
     from showctl.security.bench import AGENT_BUDGET_CORE_SHARE, BUDGET_NEAR_PEERS, run_security_bench
 
     r = run_security_bench(block, repeats)
@@ -33,6 +34,8 @@ def bench_security(
     t.add_row("state message sent", f"{r.send_unsigned_us:.1f}", f"{r.send_signed_us:.1f}", f"{r.send_ratio:.1f}×")
     t.add_row("state message received (ZenohBus)", f"{r.receive_unsigned_us:.1f}", f"{r.receive_signed_us:.1f}",
               f"{r.receive_ratio:.1f}×")
+    t.add_row("  ... over mutual TLS, taken on the transport's word", f"{r.receive_unsigned_us:.1f}",
+              f"{r.receive_tls_origin_us:.1f}", f"{r.receive_tls_origin_us / r.receive_unsigned_us:.1f}×")
     t.add_row("rejected: replayed / wrong epoch (no signature checked)", "",
               f"{r.reject_replayed_us:.1f} / {r.reject_wrong_epoch_us:.1f}", "")
     t.add_row("rejected: forged (signature checked)", "", f"{r.reject_forged_us:.1f}", "")

@@ -18,7 +18,9 @@ the conductor's dashboard and log, and writes its own flight log (``--log``: an 
 drone's ticks and events, its landing included, so a conductor that dies leaves the landing on
 record). Operator actions arrive on the control key (:class:`ControlReceiver`: only messages
 signed by the conductor in this run's epoch, inside the anti-replay window; each counts as a
-heartbeat). If the conductor falls silent for longer than ``conductor_lost_after_s`` the agent lands
+heartbeat). Over mutual TLS (a ``tls/`` endpoint) its peers' states are taken on the transport's
+word with audits (``ZenohBus(transport_origin=True)``); over plain TCP (loopback only) every state
+of a peer within the verify radius is verified. If the conductor falls silent for longer than ``conductor_lost_after_s`` the agent lands
 its drone in place. Everything it signs (state, telemetry) carries its drone's key; rejected
 messages are counted by key and reason and raise SECURITY events (its log, the conductor's).
 """
@@ -327,6 +329,7 @@ def run_agent(show: CompiledShow, cfg: AgentConfig, log: Callable[[str], None] =
 def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, keyring, log) -> int:
     from showctl.control import ControllerConfig, LPController
     from showctl.security.envelope import Sealer
+    from showctl.security.transport import is_tls
 
     name = show.drone_names[me]
     verifier = make_verifier(keyring, full_hash, show.drone_names)
@@ -373,7 +376,8 @@ def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, 
                     sealer=sealer, verifier=verifier,
                     verify_radius_m=verify_radius_m(ccfg.d_safe_m, vmax, ccfg.avoidance_horizon_s,
                                                     cfg.far_verify_period_s),
-                    far_verify_period_s=cfg.far_verify_period_s)
+                    far_verify_period_s=cfg.far_verify_period_s,
+                    transport_origin=keyring.has_tls and any(is_tls(e) for e in cfg.connect))
     tkey = telemetry_key(prefix, name)
     tel_pub = session.declare_publisher(tkey)
 
@@ -473,6 +477,7 @@ def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, 
     tel({"drone": name, "index": me, "phase": "done", "landed": bool(result.landed), "rejected": verifier.n_rejected})
     time.sleep(0.1)
     log(f"{name}: done, {'landed' if result.landed else 'NOT landed'}; rejected messages "
-        f"{verifier.rejections.by_reason()}, far peers' states left unverified {bus.bus.deferred}"
+        f"{verifier.rejections.by_reason()}; signatures checked {verifier.n_verified}, peers' states taken on the "
+        f"TLS origin {verifier.taken_unverified}, far peers' states left unverified {bus.bus.deferred}"
         + (f"; flight log {cfg.log_path}" if cfg.log_path is not None else ""))
     return 0 if result.landed else 1

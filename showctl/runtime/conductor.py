@@ -142,12 +142,22 @@ class _Agents:
         self.landed_word: list[bool | None] = [None] * n
         """The agent's last word (phase done): its drone landed, or not; None before it."""
         self.lock = threading.Lock()
+        self.audited_mono = np.full(n, -np.inf)
+        self.suspects = np.zeros(n, dtype=bool)
+        """Drones whose telemetry failed an audit (transport origin): all of it is verified since."""
 
-    def take_telemetry(self, key: str, data: bytes, verifier, now_s: float | None) -> bool:
+    def take_telemetry(self, key: str, data: bytes, verifier, now_s: float | None, transport_origin: bool = False,
+                       mono=time.monotonic, audit_period_s: float = 1.0) -> bool:
         """One telemetry message (Zenoh's callback thread): taken only when signed by the drone of
         its key in this epoch, fresh (window), not stamped more than FUTURE_BOUND_S ahead of the
         conductor's show clock ``now_s`` (None before the start) and well formed; else counted by
-        the verifier. True when taken."""
+        the verifier. True when taken.
+
+        ``transport_origin`` (mutual TLS and the show's access control: only the drone's own
+        certificate can put on its telemetry key): a flying row without events is taken without
+        its signature checked, except one audit per ``audit_period_s``; every phase change
+        (ready, done) and every message carrying events is verified. A failed audit (bad
+        signature) makes that drone a suspect: all its telemetry is verified from then on."""
         env = verifier.precheck(key, data)
         if env is None:
             return False
@@ -170,9 +180,19 @@ class _Agents:
         if t_rec is not None and (now_s is None or t_rec > now_s + FUTURE_BOUND_S):
             verifier.reject(key, "timestamp ahead of the show clock")
             return False
-        if not verifier.verify(env):
-            return False
         i = self.names.index(name)  # type: ignore[arg-type]
+        routine = msg["phase"] == "flying" and self.phase[i] == "flying" and not msg.get("events")
+        now = mono()
+        if transport_origin and routine and not self.suspects[i] and now - self.audited_mono[i] < audit_period_s:
+            if not verifier.take_unverified(env):
+                return False
+        else:
+            why = verifier.verify_reason(env)
+            if why:
+                if why == "bad signature" and transport_origin:
+                    self.suspects[i] = True
+                return False
+            self.audited_mono[i] = now
         with self.lock:
             ph = msg["phase"]
             try:
@@ -306,6 +326,7 @@ def _run(show, cfg: ConductorConfig, console, keyring, agent_key_dirs, endpoint:
     sealer = Sealer(keyring.signing_key, full_hash, epoch)
     verifier = make_verifier(keyring, full_hash, names, epoch)
     session = open_session([endpoint], [], keyring, prefix, names)
+    tls_origin = transport.is_tls(endpoint)  # mutual TLS + access control: the sender is its certificate
     agents = _Agents(names)
     clock_holder: list = [None]
     sync_budget = TokenBucket(cfg.sync_rate_hz, cfg.sync_rate_hz)
@@ -329,7 +350,7 @@ def _run(show, cfg: ConductorConfig, console, keyring, agent_key_dirs, endpoint:
     def on_telemetry(sample) -> None:
         clock = clock_holder[0]
         agents.take_telemetry(str(sample.key_expr), sample.payload.to_bytes(), verifier,
-                              None if clock is None else clock.now_s())
+                              None if clock is None else clock.now_s(), transport_origin=tls_origin)
 
     qy = session.declare_queryable(SYNC_KEY, on_sync)
     sub_t = session.declare_subscriber(f"{prefix}/drone/*/telemetry", on_telemetry)

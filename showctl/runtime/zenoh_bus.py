@@ -332,14 +332,23 @@ class ZenohBus:
             this drone are verified at every message (:func:`verify_radius_m`); inf: all.
         far_verify_period_s: the others, at most once per this many seconds (and whenever their
             status changes); what is not verified is dropped (counted in :attr:`deferred`).
-        mono: the monotonic clock of that period (injected).
+        transport_origin: the session runs mutual TLS with the show's access control, so only a
+            drone's own certificate can put on its state key: a peer's states are then taken
+            without their signature checked (the window still applies), except audits — its first
+            state, every status change, and one state per ``far_verify_period_s`` within the verify
+            radius (``audit_far_s`` beyond it). A failed audit (bad signature: that drone's TLS key
+            or the CA's is in other hands) raises the alarm and every later state of that peer is
+            verified (:attr:`suspects`).
+        audit_far_s: the audit period of peers beyond the verify radius (transport origin).
+        mono: the monotonic clock of those periods (injected).
     """
 
     def __init__(self, session, prefix: str, drone_names: Sequence[str], own: int, peer_max_speed_mps: float = 3.5,
                  silent_after_s: float = 0.2, margin_cap_m: float = 3.0,
                  status: Callable[[], str] | None = None, sealer=None, verifier=None,
                  now_s: Callable[[], float] | None = None, verify_radius_m: float = math.inf,
-                 far_verify_period_s: float = 1.0, mono: Callable[[], float] = time.monotonic) -> None:
+                 far_verify_period_s: float = 1.0, transport_origin: bool = False, audit_far_s: float = 10.0,
+                 mono: Callable[[], float] = time.monotonic) -> None:
         self.session = session
         self.prefix = prefix
         self.names = tuple(drone_names)
@@ -356,6 +365,12 @@ class ZenohBus:
         self.far_verify_period_s = float(far_verify_period_s)
         self._mono = mono
         self._verified_mono = np.full(len(self.names), -math.inf)
+        self._verified_status = ["" for _ in self.names]
+        self._verified_pos = np.full((len(self.names), 3), np.nan)
+        self.transport_origin = bool(transport_origin)
+        self.audit_far_s = float(audit_far_s)
+        self.suspects = np.zeros(len(self.names), dtype=bool)
+        """Peers whose audit failed: every later state of theirs is verified."""
         self._own_pos = np.full(3, np.nan)
         self.deferred = 0
         """Far peers' states dropped unverified (not rejections: the next verified one follows
@@ -397,16 +412,38 @@ class ZenohBus:
             return None
         assert msg is not None
         i = msg.index
-        if i != self.own and not self._wanted(i, msg):
+        if i != self.own and self.transport_origin and not self.suspects[i] and not self._audit_due(i, msg):
+            if not v.take_unverified(env):
+                return None
+        elif i != self.own and not self.suspects[i] and not self.transport_origin and not self._wanted(i, msg):
             self.deferred += 1
             return None
-        if not v.verify(env):
-            return None
-        self._verified_mono[i] = self._mono()
+        else:
+            why = v.verify_reason(env)
+            if why:
+                if why == "bad signature" and self.transport_origin:
+                    self.suspects[i] = True  # the transport's word is no longer enough for this peer
+                return None
+            self._verified_mono[i] = self._mono()
+            self._verified_status[i] = msg.status
+            self._verified_pos[i] = msg.position_m
         if not self.validator.take_if_newer(msg):
             v.reject(key, NOT_NEWER)
             return None
         return msg, intent
+
+    def _audit_due(self, i: int, msg: StateMessage) -> bool:
+        """Transport origin: check this state's signature now? Its first, a status change, and
+        one per period (``far_verify_period_s`` within the verify radius, ``audit_far_s`` beyond)."""
+        last = self._verified_mono[i]
+        if not math.isfinite(last) or msg.status != self._verified_status[i]:
+            return True
+        own, r = self._own_pos, self.verify_radius_m
+        # near when it says so or when its last verified state did: a state claiming to be far
+        # does not stretch its own audit period
+        near = not np.isfinite(own).all() or np.linalg.norm(np.asarray(msg.position_m) - own) <= r or \
+            np.linalg.norm(self._verified_pos[i] - own) <= r
+        return self._mono() - last >= (self.far_verify_period_s if near else self.audit_far_s)
 
     def _wanted(self, i: int, msg: StateMessage) -> bool:
         """Verify this state now? Always for a peer near this drone (claimed or last verified

@@ -5,14 +5,16 @@ Measured, each against its unsigned counterpart in the same run:
 * Ed25519 alone: sign and verify a state-sized message;
 * a state message sent: ``encode_state`` vs ``encode_state`` + :meth:`Sealer.seal`;
 * a state message received through :class:`~showctl.runtime.zenoh_bus.ZenohBus` (payload checks,
-  peer table): unsigned vs signed (envelope, epoch, window, budget, signature);
+  peer table): unsigned vs signed (envelope, epoch, window, budget, signature), and signed but taken
+  on the word of mutual TLS (``transport_origin``: envelope, epoch, window, no signature);
 * the cheap rejections (replayed, wrong epoch: no signature checked) and a forged message
   (signature checked and failed).
 
-From the verify time follows the CPU an agent spends on its peers at 40 Hz (every state of the
-peers within the verify radius, the others once a second) and the conductor on its agents'
-telemetry, against the budget (:data:`AGENT_BUDGET_CORE_SHARE` of one core for
-:data:`BUDGET_NEAR_PEERS` peers within the radius).
+From these follows the CPU an agent spends on its peers' states at 40 Hz beyond what unsigned
+states cost — over plain TCP every state of the peers within the verify radius and the others once
+a second; over mutual TLS audits only (one a second within the radius, one per 10 s beyond) — and
+the conductor on its agents' telemetry, against the budget (:data:`AGENT_BUDGET_CORE_SHARE` of
+one core for :data:`BUDGET_NEAR_PEERS` peers within the radius, over plain TCP).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ class SecurityBench:
     send_signed_us: float
     receive_unsigned_us: float
     receive_signed_us: float
+    receive_tls_origin_us: float
     reject_replayed_us: float
     reject_wrong_epoch_us: float
     reject_forged_us: float
@@ -156,23 +159,37 @@ def run_security_bench(block: int = 300, repeats: int = 7) -> SecurityBench:
     wrong_epoch = _Sample(key, other.seal(key, payload, seq=10 ** 6))
     reject_wrong_epoch_us = _median_us(lambda b: [bus_s._on_sample(wrong_epoch) for _ in range(b)], block, repeats)
     forged_wire = bytearray(sealer.seal(key, encode_state(msg(n_msgs + 5), None), seq=n_msgs + 5))
-    forged_wire[-1] ^= 0xFF
+    forged_wire[-64] ^= 0x01  # in R: a full verification (a changed S is refused before it, cheaply)
     forged = _Sample(key, bytes(forged_wire))
     reject_forged_us = _median_us(lambda b: [bus_s._on_sample(forged) for _ in range(b)], block, repeats)
 
+    v_tls = Verifier(bundle, show_hash, key_owner(prefix, names), epoch, rate_hz=1e12, burst=1e12)
+    bus_t = ZenohBus(_Session(), prefix, names, 0, verifier=v_tls, transport_origin=True, far_verify_period_s=1e9)
+    it_t = iter(seals)
+    receive_tls_origin_us = _median_us(lambda b: [bus_t._on_sample(next(it_t)) for _ in range(b)], block, repeats)
+    assert v_tls.taken_unverified == block * repeats - 1, "over TLS the states were not taken on the transport's word"
+
     res = SecurityBench(sign_us, verify_us, send_unsigned_us, send_signed_us, receive_unsigned_us, receive_signed_us,
-                        reject_replayed_us, reject_wrong_epoch_us, reject_forged_us, repeats, block)
+                        receive_tls_origin_us, reject_replayed_us, reject_wrong_epoch_us, reject_forged_us, repeats,
+                        block)
     res.send_ratio = send_signed_us / send_unsigned_us
     res.receive_ratio = receive_signed_us / receive_unsigned_us
     extra = (receive_signed_us - receive_unsigned_us) * 1e-6  # s per received state, signed over unsigned
-    own = (send_signed_us - send_unsigned_us) * 1e-6
+    extra_tls = max(0.0, receive_tls_origin_us - receive_unsigned_us) * 1e-6
+    own = (send_signed_us - send_unsigned_us) * 1e-6  # the agent signs its state and telemetry
     shares = {}
     for near, far_n in ((4, 0), (BUDGET_NEAR_PEERS, 0), (BUDGET_NEAR_PEERS, 50), (BUDGET_NEAR_PEERS, 1000)):
-        shares[f"agent: {near} peers within the radius at 40 Hz + {far_n} beyond at 1 Hz"] = \
-            extra * (near * RATE_HZ + far_n / FAR_PERIOD_S) + own * 2 * RATE_HZ
+        verified = near * RATE_HZ + far_n / FAR_PERIOD_S
+        shares[f"agent, tcp: {near} peers within the radius at 40 Hz + {far_n} beyond at 1 Hz"] = \
+            extra * verified + own * 2 * RATE_HZ
+    for near, far_n in ((BUDGET_NEAR_PEERS, 0), (BUDGET_NEAR_PEERS, 50)):
+        audits = near / FAR_PERIOD_S + far_n / 10.0
+        shares[f"agent, tls: {near} peers within the radius + {far_n} beyond (audits 1 Hz / 0.1 Hz)"] = \
+            extra * audits + extra_tls * ((near + far_n) * RATE_HZ - audits) + own * 2 * RATE_HZ
     for n in (5, 20, 50):
-        shares[f"conductor: telemetry of {n} drones at 40 Hz"] = extra * n * RATE_HZ
+        shares[f"conductor, tcp: telemetry of {n} drones at 40 Hz"] = extra * n * RATE_HZ
+        shares[f"conductor, tls: telemetry of {n} drones (audits 1 Hz)"] = extra * n + extra_tls * n * (RATE_HZ - 1)
     res.cpu_share = shares
-    res.budget_met = shares[f"agent: {BUDGET_NEAR_PEERS} peers within the radius at 40 Hz + 0 beyond at 1 Hz"] \
+    res.budget_met = shares[f"agent, tcp: {BUDGET_NEAR_PEERS} peers within the radius at 40 Hz + 0 beyond at 1 Hz"] \
         <= AGENT_BUDGET_CORE_SHARE
     return res

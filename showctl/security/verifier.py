@@ -146,6 +146,8 @@ class Verifier:
         """Signature verifications done (accepted or not)."""
         self.verified_by_thread: Counter[int] = Counter()
         """Verifications by thread ident (tests: none on the control thread)."""
+        self.taken_unverified = 0
+        """Messages taken on the transport's word (:meth:`take_unverified`), included in ``accepted``."""
         self._windows: dict[str, ReplayWindow] = {}
         self._buckets: dict[str, TokenBucket] = {}
         self._lock = threading.Lock()
@@ -183,6 +185,10 @@ class Verifier:
 
     def verify(self, env: _env.Envelope) -> bool:
         """Steps 5–6: the budget and the signature; True (and the seq recorded) when it holds."""
+        return not self.verify_reason(env)
+
+    def verify_reason(self, env: _env.Envelope) -> str:
+        """Like :meth:`verify`: '' when it holds, else the reason (counted)."""
         key = env.key_expr
         with self._lock:
             bucket = self._buckets.get(key)
@@ -191,7 +197,7 @@ class Verifier:
             ok = bucket.take()
         if not ok:
             self.reject(key, OVER_BUDGET)
-            return False
+            return OVER_BUDGET
         pub = self.bundle.public_key(self.owner(key) or "")
         good = pub is not None and _env.verify(pub, env, self.show_hash)
         with self._lock:
@@ -199,17 +205,29 @@ class Verifier:
             self.verified_by_thread[threading.get_ident()] += 1
         if not good:
             self.reject(key, BAD_SIGNATURE)
+            return BAD_SIGNATURE
+        return self._commit(env)
+
+    def take_unverified(self, env: _env.Envelope) -> bool:
+        """Take a message whose origin the transport guarantees (mutual TLS and access control)
+        without checking its signature: the window still records it (a replay is still refused).
+        Counted in :attr:`taken_unverified`."""
+        if self._commit(env):
             return False
         with self._lock:
-            w = self._window(key)
+            self.taken_unverified += 1
+        return True
+
+    def _commit(self, env: _env.Envelope) -> str:
+        with self._lock:
+            w = self._window(env.key_expr)
             why = w.check(env.seq)  # again: the same message may have come twice meanwhile
             if not why:
                 w.commit(env.seq)
                 self.accepted += 1
         if why:
-            self.reject(key, why)
-            return False
-        return True
+            self.reject(env.key_expr, why)
+        return why
 
     def open(self, key_expr: str, data: bytes) -> _env.Envelope | None:
         """All the checks: the verified envelope (its payload is the sender's), or None."""

@@ -44,8 +44,10 @@ def test_bench_security_reports_medians_ratios_and_the_budget():
 
     r = run_security_bench(block=4, repeats=1)
     assert r.verify_us > 0 and r.sign_us > 0 and r.receive_ratio > 1.0 and r.send_ratio > 1.0
-    assert any(k.startswith("agent: 16 peers") for k in r.cpu_share)
+    assert any(k.startswith("agent, tcp: 16 peers") for k in r.cpu_share)
+    assert any(k.startswith("agent, tls: 16 peers") for k in r.cpu_share)
     out = CliRunner().invoke(app, ["bench", "security", "--block", "3", "--repeats", "1", "--json"])
     assert out.exit_code == 0, out.output
     d = json.loads(out.output)
-    assert {"verify_us", "receive_signed_us", "receive_unsigned_us", "receive_ratio", "budget_met", "cpu_share"} <= set(d)
+    assert {"verify_us", "receive_signed_us", "receive_unsigned_us", "receive_tls_origin_us", "receive_ratio",
+            "budget_met", "cpu_share"} <= set(d)

@@ -339,3 +339,68 @@ def test_far_peers_are_verified_once_a_period_near_ones_every_time(rings):
     # cleo claims to come near: verified at once (and a forged claim would be rejected)
     bus._on_sample(FakeSample(kc, cleo.seal(kc, _state("cleo", 2, 3.1, 81, pos=(5.0, 0.0, 1.0)), seq=81)))
     assert np.allclose(bus.peers.positions_m[2], [5.0, 0.0, 1.0])
+
+
+# --- over mutual TLS: the transport vouches for the sender, audits check it -------------------------
+
+def test_over_tls_states_are_taken_on_the_transports_word_and_audited(rings):
+    mono = SteppedClock()
+    v = verifier_for(rings, clock=mono)
+    bus = ZenohBus(FakeSession(), PREFIX, NAMES, 0, verifier=v, transport_origin=True, verify_radius_m=10.0,
+                   far_verify_period_s=1.0, mono=mono)
+    bus.put(1.0, [0.0, 0.0, 1.0], [0, 0, 0])
+    key = state_key(PREFIX, "ben")
+    ben = sealer_for(rings, "ben")
+
+    def send(k, pos=(3.0, 0.0, 1.0), sealer=ben, status="SHOW"):
+        msg = encode_state(StateMessage("ben", 1, 1.0 + k * 0.025, pos, (0, 0, 0), status, k))
+        bus._on_sample(FakeSample(key, sealer.seal(key, msg, seq=k)))
+
+    for k in range(1, 81):  # 2 s at 40 Hz: the first state and one a second later are verified
+        send(k)
+        mono.step(0.025)
+    assert v.accepted == 80 and v.n_verified == 2 and v.taken_unverified == 78
+    send(80)  # the window still refuses a replay
+    assert v.rejections.by_reason() == {"replayed": 1}
+    send(81, status="LANDING")  # a status change is verified at once
+    assert v.n_verified == 3
+    # someone with ben's TLS key but not his signing key: the next audit catches the forgery, and
+    # from then on every state of ben's is verified
+    mono.step(1.0)
+    forger = sealer_for(rings, "ana")
+    send(82, sealer=forger, status="LANDING", pos=(40.0, 40.0, 1.0))
+    assert bus.suspects[1] and v.rejections.by_reason()["bad signature"] == 1
+    send(83, sealer=forger, status="LANDING", pos=(40.0, 40.0, 1.0))
+    assert v.rejections.by_reason()["bad signature"] == 2
+    assert np.allclose(bus.peers.positions_m[1], [3.0, 0.0, 1.0])
+    n = v.n_verified
+    send(84, status="LANDING")
+    assert v.n_verified == n + 1 and np.allclose(bus.peers.stamps_s[1], 1.0 + 84 * 0.025)
+
+
+def test_over_tls_telemetry_phase_changes_and_events_are_always_verified(rings):
+    mono = SteppedClock()
+    agents = _Agents(NAMES)
+    v = verifier_for(rings, clock=mono)
+    key = telemetry_key(PREFIX, "cleo")
+    cleo = sealer_for(rings, "cleo")
+
+    def fly(k, events=()):
+        return json.dumps({"drone": "cleo", "index": 2, "phase": "flying", "events": list(events),
+                           "record": {"t_s": k * 0.025, "mode": [1]}}).encode()
+
+    for k in range(1, 41):
+        assert agents.take_telemetry(key, cleo.seal(key, fly(k)), v, now_s=5.0, transport_origin=True, mono=mono)
+        mono.step(0.025)
+    assert v.n_verified == 1 and v.taken_unverified == 39  # the first (a phase change); the audit is due at 1 s
+    assert agents.take_telemetry(key, cleo.seal(key, fly(41)), v, now_s=5.0, transport_origin=True, mono=mono)
+    assert v.n_verified == 2
+    ev = {"t_s": 1.0, "kind": "INFO", "drones": [2], "message": "x"}
+    assert agents.take_telemetry(key, cleo.seal(key, fly(42, [ev])), v, now_s=5.0, transport_origin=True, mono=mono)
+    assert v.n_verified == 3
+    done = json.dumps({"drone": "cleo", "index": 2, "phase": "done", "landed": True}).encode()
+    assert not agents.take_telemetry(key, sealer_for(rings, "ana").seal(key, done, seq=99), v, now_s=5.0,
+                                     transport_origin=True, mono=mono)
+    assert agents.phase[2] == "flying" and agents.suspects[2]
+    assert agents.take_telemetry(key, cleo.seal(key, done), v, now_s=5.0, transport_origin=True, mono=mono)
+    assert agents.landed_word[2] is True
