@@ -25,6 +25,7 @@ import hmac
 import os
 import secrets
 import stat
+import struct
 import time
 from pathlib import Path
 
@@ -98,10 +99,48 @@ def load_fleet_secret(path: str | os.PathLike) -> bytes:
     return secret
 
 
+NEW_STREAM_LAG = 60 * 100_000
+"""A stream (link id, system, component) not heard before may start at most a minute (in 10 µs
+units) behind the receiver's own signing timestamp (the MAVLink library's rule)."""
+
+
 def enable_signing(conn, key: bytes, link_id: int = 0) -> None:
-    """Sign everything sent on the pymavlink connection ``conn`` and refuse unsigned frames."""
+    """Sign everything sent on the pymavlink connection ``conn`` and refuse unsigned frames.
+
+    The received frames are checked in the MAVLink C library's order (:func:`signature_check`),
+    not pymavlink's: pymavlink records a frame's timestamp before comparing its signature, so one
+    forged frame with a far-future timestamp would make every later genuine frame of that vehicle
+    look replayed (measured: no heartbeat accepted for 4 s, the link declared lost)."""
     conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda mav, msg_id: accept_unsigned(msg_id),
                        initial_timestamp=signing_timestamp(), link_id=link_id)
+    conn.mav.check_signature = signature_check(conn.mav.signing)
+
+
+def signature_check(signing):
+    """A pymavlink ``check_signature(msgbuf, src_system, src_component)`` for ``signing`` (a
+    pymavlink ``MAVLinkSigning``) that compares the signature first and only then judges and
+    records the timestamp: a frame with another key changes nothing."""
+
+    def check(msgbuf, src_system: int, src_component: int) -> bool:
+        buf = bytes(msgbuf)
+        if len(buf) < 13:
+            return False
+        digest = hashlib.sha256(bytes(signing.secret_key) + buf[:-6]).digest()[:6]
+        if not hmac.compare_digest(digest, buf[-6:]):
+            return False
+        tlow, thigh = struct.unpack("<IH", buf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream = (buf[-13], src_system, src_component)
+        last = signing.stream_timestamps.get(stream)
+        if last is None and timestamp + NEW_STREAM_LAG < signing.timestamp:
+            return False
+        if last is not None and timestamp <= last:
+            return False
+        signing.stream_timestamps[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+    return check
 
 
 def provision(setup_connection: str, system_id: int, key: bytes, timeout_s: float = 10.0,

@@ -392,7 +392,10 @@ class SimFleet(Fleet):
     def _check_time(self, t_s: float, what: str) -> None:
         if not math.isfinite(t_s):
             raise FleetError(f"{what} at a non-finite time {t_s}")
-        if t_s < self.t_s - _EPS_S or t_s < self._last_read_s - _EPS_S:
+        # the physics rounds a time within 1e-6 of a step up to it (_advance): a read at that
+        # time is not going back (seen: a virtual MAVLink server died at 49.27 s on it)
+        eps = max(_EPS_S, 1e-6 * self.dt_s)
+        if t_s < self.t_s - eps or t_s < self._last_read_s - _EPS_S:
             raise FleetError(
                 f"{what} at t = {t_s:.6f} s, but the simulator is at {self.t_s:.6f} s "
                 f"(last read {self._last_read_s:.6f} s): time cannot go back"

@@ -18,6 +18,8 @@ Instances are stopped by their process id (SIGTERM, then SIGKILL), never by name
 
 from __future__ import annotations
 
+import contextlib
+
 import os
 import shutil
 import signal
@@ -25,7 +27,7 @@ import socket
 import subprocess
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -139,20 +141,26 @@ class SitlInstance:
         (held by this launcher between uses: see :meth:`provision_signing`)."""
         return f"udpin:127.0.0.1:{self.setup_port}"
 
+    @contextlib.contextmanager
+    def setup_link(self) -> Iterator[str]:
+        """SERIAL0 free for the caller: yields its pymavlink connection string; the launcher holds
+        the port again afterwards."""
+        self._release()
+        try:
+            yield self.setup_connection
+        finally:
+            self._held = [_udp_socket(port=self.setup_port)]
+
     def provision_signing(self, key: bytes | None, timeout_s: float = 10.0) -> None:
         """Give the vehicle its MAVLink signing key over SERIAL0 (``None``: an all-zero key and
         timestamp, which turns its signing off again)."""
         from showctl.fleet import signing
 
-        self._release()
-        try:
+        with self.setup_link() as link:
             if key is None:
-                _clear_signing(self.setup_connection, self.system_id, timeout_s)
+                _clear_signing(link, self.system_id, timeout_s)
             else:
-                signing.provision(self.setup_connection, self.system_id, key, timeout_s)
-        finally:
-            s0 = _udp_socket(port=self.setup_port)
-            self._held = [s0]
+                signing.provision(link, self.system_id, key, timeout_s)
 
     @property
     def pid(self) -> int | None:

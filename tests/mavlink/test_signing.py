@@ -87,3 +87,48 @@ def test_fleet_cli_makes_a_secret_and_refuses_to_sign_without_setup_links(tmp_pa
                      "system_id: 1, command_mode: velocity, profile: sitl-copter}\n")
     r = CliRunner().invoke(app, ["fleet", "sign", str(fleet)])
     assert r.exit_code == 2 and "no setup_connection for a" in " ".join(r.output.split())
+
+
+def test_one_forged_far_future_frame_does_not_cut_the_fleet_off_a_vehicle():
+    """A frame with another key and the largest timestamp, claiming to be the vehicle: checked in
+    the C library's order (signature first), it changes nothing, and the vehicle's genuine signed
+    heartbeats keep the link up (with pymavlink's own order they were all refused as replays)."""
+    import time
+
+    import yaml
+
+    from showctl.fleet.mavlink import MavlinkFleet, mavutil_module
+    from showctl.fleet.signing import provision
+    from showctl.virtual import VirtualDrones, fleet_yaml
+    from tests.mavlink.conftest import free_udp_ports, wait_for
+
+    secret = bytes(range(32))
+    port, setup = free_udp_ports(1), free_udp_ports(1)
+    with VirtualDrones(1, port, setup_port=setup, estimator_start_s=0.3) as vd:
+        vd.start()
+        provision(vd.setup_connections[0], 1, vehicle_key(secret, 1), timeout_s=10.0)
+        fleet = MavlinkFleet(parse_fleet(yaml.safe_load(fleet_yaml(1, port))).drones, signing_secret=secret)
+        try:
+            fleet.connect(timeout_s=15.0)
+            link = fleet._links[0]
+            fleet_port = link.conn.port.getsockname()[1]
+            mav = mavutil_module().mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+            mav.signing.secret_key = bytes(32 * [7])
+            mav.signing.sign_outgoing = True
+            mav.signing.link_id = 1
+            mav.signing.timestamp = 2**48 - 10
+            forged = mav.heartbeat_encode(2, 3, 0, 4, 4).pack(mav)
+            import socket
+
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                for _ in range(3):
+                    s.sendto(forged, ("127.0.0.1", fleet_port))
+            finally:
+                s.close()
+            before = link.tracker.heartbeats
+            assert wait_for(lambda: link.tracker.heartbeats >= before + 3, 15.0)  # genuine ones still count
+            time.sleep(0.2)
+            assert fleet.read_state(fleet.clock()).link_ok[0]
+        finally:
+            fleet.close()

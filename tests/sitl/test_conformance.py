@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -298,19 +297,7 @@ class Backend:
 
 
 def _sitl_backend(inst: Any) -> Backend:
-    @contextmanager
-    def serial0() -> Iterator[str]:
-        # the launcher holds SERIAL0's port between uses; its provision_signing releases it the
-        # same way (ask: a public SitlInstance.setup_link() context manager)
-        inst._release()
-        try:
-            yield inst.setup_connection
-        finally:
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", inst.setup_port))
-            inst._held = [s]
-
-    return Backend(inst.connection, inst.provision_signing, serial0)
+    return Backend(inst.connection, inst.provision_signing, inst.setup_link)
 
 
 def _virtual_backend(vd: VirtualDrones) -> Backend:
