@@ -72,6 +72,15 @@ class DroneMode(IntEnum):
     longer commanded by showctl; its telemetry still feeds its peers."""
 
 
+VEHICLE_STATUS_FIELDS = ("vehicle_mode", "armed", "estimator_ok", "battery_frac")
+"""TickRecord's per-drone fields of the autopilot's own state (optional: unknown by default)."""
+
+
+def unknown_vehicle_status(name: str, n: int) -> np.ndarray:
+    """The "unknown" row of a vehicle-status field for n drones (−1, or NaN for the battery)."""
+    return np.full(n, np.nan) if name == "battery_frac" else np.full(n, -1, dtype=np.int64)
+
+
 @dataclass
 class TickRecord:
     """Everything known at one control tick, for all N drones.
@@ -95,6 +104,12 @@ class TickRecord:
         mode: (N,) :class:`DroneMode` values.
         nearest_m: (N,) distance to the nearest other drone (true positions where known).
         deadline_missed: True when the tick finished after its deadline (real-time runs).
+        vehicle_mode: (N,) the autopilot's own flight mode (ArduCopter custom mode, e.g. 4
+            GUIDED, 9 LAND), −1 where there is no autopilot (the simulator) or none reported yet.
+        armed: (N,) 1 armed, 0 disarmed, −1 unknown (as the vehicle's heartbeat says).
+        estimator_ok: (N,) 1 the autopilot's estimator vouches for a position, 0 not, −1 unknown.
+        battery_frac: (N,) remaining battery in [0, 1], NaN unknown.
+        (The last four default to "unknown"; logs written before them read as unknown.)
     """
 
     tick: int
@@ -118,6 +133,16 @@ class TickRecord:
     mode: np.ndarray
     nearest_m: np.ndarray
     deadline_missed: bool = False
+    vehicle_mode: np.ndarray | None = None
+    armed: np.ndarray | None = None
+    estimator_ok: np.ndarray | None = None
+    battery_frac: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n = int(np.asarray(self.est_pose).shape[0])
+        for name in VEHICLE_STATUS_FIELDS:
+            if getattr(self, name) is None:
+                setattr(self, name, unknown_vehicle_status(name, n))
 
     @property
     def n_drones(self) -> int:
@@ -148,8 +173,10 @@ class TickRecord:
         for f in fields(TickRecord):
             if f.name in kwargs:
                 continue
+            if f.name in VEHICLE_STATUS_FIELDS and d.get(f.name) is None:
+                continue  # unknown: filled in by __post_init__
             v = d[f.name]
-            if f.name in ("status", "active", "n_constraints", "mode"):
+            if f.name in ("status", "active", "n_constraints", "mode", "vehicle_mode", "armed", "estimator_ok"):
                 kwargs[f.name] = np.asarray(v, dtype=np.int64)
             elif f.name == "localized":
                 kwargs[f.name] = np.asarray(v, dtype=bool)

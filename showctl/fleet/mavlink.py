@@ -175,6 +175,10 @@ class MavlinkFleet(Fleet):
         self._profiles = tuple(resolve_profile(d, base_dir) for d in drones)
         self._links: list[_Link] = []
         self._stop = threading.Event()
+        self._io_lock = threading.Lock()
+        self.rx_batch_s = 0.003 if len(drones) > 4 else 0.0
+        """The receive thread's batching wait (see :meth:`_receive_loop`); none for a few vehicles."""
+        """Held by a batch of sends and by a pass of the receive thread (see :meth:`send`)."""
         self._hb_thread: threading.Thread | None = None
         self._rx_thread: threading.Thread | None = None
         self._closed = False
@@ -373,25 +377,44 @@ class MavlinkFleet(Fleet):
     def _receive_loop(self) -> None:
         """One thread for every link: wait on all sockets, drain the ready ones (bounded).
 
-        The descriptor map is rebuilt each pass: a TCP link that reconnects gets a new socket."""
+        The descriptor map is rebuilt each second (a TCP link that reconnects gets a new socket).
+        After a wake-up the thread waits ``rx_batch_s`` before draining, so that one pass reads
+        what many vehicles sent (50 vehicles send ~3,000 datagrams/s: one pass per datagram cost
+        half a core in select calls and map rebuilding); telemetry is stamped by the vehicles'
+        clocks, so the few ms of batching delay no judgement."""
+        by_fd: dict = {}
+        polled: list = []
+        next_map = 0.0
         while not self._stop.is_set():
-            by_fd = {}
-            polled = []
-            for link in self._links:
-                fd = getattr(link.conn, "fd", None)
-                if isinstance(fd, int) and fd >= 0:
-                    by_fd[fd] = link
-                else:
-                    polled.append(link)
+            now = time.monotonic()
+            if now >= next_map:
+                by_fd, polled = {}, []
+                for link in self._links:
+                    fd = getattr(link.conn, "fd", None)
+                    if isinstance(fd, int) and fd >= 0:
+                        by_fd[fd] = link
+                    else:
+                        polled.append(link)
+                fds = list(by_fd)
+                next_map = now + 1.0
             try:
-                ready = select.select(list(by_fd), [], [], 0.05)[0] if by_fd else []
+                ready = select.select(fds, [], [], 0.05)[0] if fds else []
             except (OSError, ValueError):
+                next_map = 0.0
                 self._stop.wait(0.05)
                 continue
-            if not by_fd:
+            if not fds:
                 self._stop.wait(0.01)
-            for link in [by_fd[fd] for fd in ready] + polled:
-                self._drain(link)
+            elif ready and self.rx_batch_s > 0 and len(ready) < len(fds):
+                self._stop.wait(self.rx_batch_s)
+                try:
+                    ready = select.select(fds, [], [], 0)[0]
+                except (OSError, ValueError):
+                    next_map = 0.0
+                    continue
+            with self._io_lock:
+                for link in [by_fd[fd] for fd in ready] + polled:
+                    self._drain(link)
 
     def _drain(self, link: _Link, max_chunks: int = 64) -> None:
         """Read and dispatch what is waiting on one link (raw chunks parsed by the dialect)."""
@@ -504,8 +527,13 @@ class MavlinkFleet(Fleet):
         the LP's setpoints flow once the vehicle reports itself in the air."""
         self._check_open()
         cmd, m = self.check_commands(commands, mask)
-        for i in np.flatnonzero(m):
-            self.send_one(t_s, int(i), cmd[i])
+        # one batch under the I/O lock: each sendto releases the GIL, and with the receive thread
+        # parsing (3,000 messages/s from 50 vehicles) every reacquisition waited up to the
+        # interpreter's switch interval — 78 ms per tick for 50 sends; the receive thread waits
+        # for the batch instead (a few ms)
+        with self._io_lock:
+            for i in np.flatnonzero(m):
+                self.send_one(t_s, int(i), cmd[i])
 
     def send_one(self, t_s: float, drone: int, command: np.ndarray) -> None:
         """Send one (4,) show-frame command in the fleet's mode (rules of :meth:`send`)."""
@@ -904,6 +932,22 @@ class MavlinkFleet(Fleet):
         left = self._wait_links(lambda link: not (link.armed_by_us and link.tracker.armed
                                                   and link.released is None), timeout_s)
         return left
+
+    def vehicle_status_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N,) each: the autopilot's custom mode (−1 before a heartbeat), armed (1/0, −1
+        unknown) and its estimator vouching for a position (1/0, −1 unknown), for the log's ticks."""
+        n = self.n_drones
+        mode = np.full(n, -1, dtype=np.int64)
+        armed = np.full(n, -1, dtype=np.int64)
+        est = np.full(n, -1, dtype=np.int64)
+        for i, link in enumerate(self._links):
+            tr = link.tracker
+            if tr.heartbeats > 0:
+                mode[i] = int(tr.custom_mode)
+                armed[i] = int(bool(tr.armed))
+            if tr.ekf_flags is not None and tr.ekf_flags >= 0:
+                est[i] = int(bool(tr.estimator_ok))
+        return mode, armed, est
 
     def vehicle_status(self, drone: int) -> dict[str, Any]:
         """Mode, armed flag, estimator health and battery of one vehicle (for the log and the dashboard)."""

@@ -52,7 +52,7 @@ from mcap.stream_reader import CRCValidationError, breakup_chunk
 from showctl.compiled import CompiledShow
 from showctl.errors import LogError
 from showctl.flightlog import schemas
-from showctl.records import Event, TickRecord
+from showctl.records import Event, TickRecord, unknown_vehicle_status
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -555,6 +555,17 @@ def read_log(path: str | Path) -> FlightLog:
     times: list[float] = []
     missed: list[bool] = []
     stacks = {name: _FieldStack(name) for name in schemas.TICK_ARRAY_FIELDS}
+    optional = set(schemas.OPTIONAL_TICK_FIELDS)
+    unknown_rows: dict[tuple[str, int], dict] = {}
+
+    def unknown_row(name: str, arrays: dict) -> dict:
+        # a log written before the vehicle-status fields: "unknown" rows, as many as drones
+        est = arrays["est_pose"]
+        n = int(est["shape"][0]) if isinstance(est, dict) else len(est)
+        key = (name, n)
+        if key not in unknown_rows:
+            unknown_rows[key] = schemas.encode_array(unknown_vehicle_status(name, n), schemas.storage_dtype(name))
+        return unknown_rows[key]
     events: list[Event] = []
     loads = json.loads
     tick_channel = -1
@@ -571,7 +582,9 @@ def read_log(path: str | Path) -> FlightLog:
             try:
                 msg = loads(record.data)
                 arrays = msg["arrays"]
-                items = [(st, st.prepare(arrays[name])) for name, st in stacks.items()]
+                items = [(st, st.prepare(arrays[name] if name in arrays or name not in optional
+                                         else unknown_row(name, arrays)))
+                         for name, st in stacks.items()]
                 row = (int(msg["tick"]), float(msg["t_s"]), bool(msg.get("deadline_missed", False)))
             except (LogError, ValueError, KeyError, TypeError, RecursionError) as exc:
                 # One bad message must not hide the rest of the show: skip it, say so.

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from showctl.errors import LogError
-from showctl.records import TickRecord
+from showctl.records import VEHICLE_STATUS_FIELDS, TickRecord
 
 FORMAT_NAME = "showctl.flightlog"
 FORMAT_VERSION = 1
@@ -74,7 +74,9 @@ TICK_ARRAY_FIELDS: tuple[str, ...] = tuple(
 )
 """TickRecord fields that hold one row per drone, in dataclass order."""
 
-_INT_FIELDS = ("status", "active", "n_constraints", "mode")
+_INT_FIELDS = ("status", "active", "n_constraints", "mode", "vehicle_mode", "armed", "estimator_ok")
+OPTIONAL_TICK_FIELDS: tuple[str, ...] = VEHICLE_STATUS_FIELDS
+"""Array fields a tick may lack (logs written before them): read as unknown (−1, NaN)."""
 _BOOL_FIELDS = ("localized",)
 
 FIELD_TRAILING_SHAPE: dict[str, tuple[int, ...]] = {
@@ -166,6 +168,10 @@ _FIELD_DOCS = {
     "solve_time_s": "(N,) wall time to build and solve the LP, s",
     "mode": "(N,) DroneMode values",
     "nearest_m": "(N,) distance to the nearest other drone, m",
+    "vehicle_mode": "(N,) the autopilot's flight mode (ArduCopter custom mode), -1 unknown (optional)",
+    "armed": "(N,) 1 armed, 0 disarmed, -1 unknown (optional)",
+    "estimator_ok": "(N,) 1 the autopilot's estimator vouches for a position, 0 not, -1 unknown (optional)",
+    "battery_frac": "(N,) remaining battery in [0, 1], NaN unknown (optional)",
 }
 
 TICK_JSON_SCHEMA: dict[str, Any] = {
@@ -191,7 +197,7 @@ TICK_JSON_SCHEMA: dict[str, Any] = {
                 }
                 for name in TICK_ARRAY_FIELDS
             },
-            "required": list(TICK_ARRAY_FIELDS),
+            "required": [n for n in TICK_ARRAY_FIELDS if n not in OPTIONAL_TICK_FIELDS],
         },
     },
     "required": ["tick", "t_s", "arrays"],

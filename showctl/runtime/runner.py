@@ -172,6 +172,7 @@ class ShowRunner:
         self._poll_events = getattr(fleet, "poll_events", None)
         self._hand_over = getattr(fleet, "hand_over_landing", None)
         self._taking_off = getattr(fleet, "taking_off", None)
+        self._vehicle_status = getattr(fleet, "vehicle_status_arrays", None)
         self._peer_faulted: set[int] = set()
         """A real fleet's hooks: vehicles that left showctl's guided mode, the autopilots' own
         events, the landing's hand-over to the autopilot (LAND mode); the simulator has none."""
@@ -452,8 +453,10 @@ class ShowRunner:
                 localized=fresh, desired_pose=dpose, desired_velocity=dvel, command=command,
                 lp_velocity=lp_v, status=status, active=active, objective=objective, max_slack=max_slack,
                 n_constraints=n_rows, solve_time_s=solve_s, mode=self.mode.copy(), nearest_m=nearest,
-                deadline_missed=bool(late > opts.dt_s),
+                deadline_missed=bool(late > opts.dt_s), battery_frac=np.array(state.battery_frac, dtype=float),
             )
+            if self._vehicle_status is not None:  # a real autopilot's own mode, armed flag, estimator
+                rec.vehicle_mode, rec.armed, rec.estimator_ok = self._vehicle_status()
             self.last_state = state
             yield rec
             k += 1

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from showctl.choreo import load_show
 from showctl.cli import app
+from showctl.fleet import mavlink_codec as codec
 from showctl.flightlog import read_log
 from showctl.records import DroneMode
 
@@ -55,3 +56,10 @@ def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path, name: str) -
     airborne = data.est_pose[:, :, 2].max(axis=0)
     assert np.all(airborne > 1.0)  # every drone took off (to 1.2 m in both shows)
     assert float(np.nanmin(data.nearest_m[data.t_s > 1.0])) >= show.stage.min_separation_m
+    # the autopilots' own state, per tick (issue 14 item 3): GUIDED_NOGPS and armed in the show,
+    # their estimators vouching, the battery read; disarmed on the ground at the end
+    vm, armed, est, batt = (data.arrays[k] for k in ("vehicle_mode", "armed", "estimator_ok", "battery_frac"))
+    in_show = data.mode == int(DroneMode.SHOW)
+    assert np.all(vm[in_show] == codec.ARDUCOPTER_MODE_GUIDED_NOGPS) and np.all(armed[in_show] == 1)
+    assert np.all(est[in_show] == 1) and np.all((batt[in_show] > 0) & (batt[in_show] <= 1))
+    assert np.all(vm[-1] == codec.ARDUCOPTER_MODE_LAND)  # the landings were handed to the autopilots

@@ -62,7 +62,7 @@ def test_missing_file_exits_2(tmp_path: Path) -> None:
 def test_truncated_log_still_reports(tmp_path: Path, known_log: Path) -> None:
     data = known_log.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: int(len(data) * 0.7)])
+    cut.write_bytes(data[: int(len(data) * 0.4)])  # within the ticks (the summary and the copies follow them)
     page = tmp_path / "cut.html"
     res = runner.invoke(app, ["report", str(cut), "--html", str(page), "--json"])
     assert res.exit_code == 0, res.output
