@@ -24,13 +24,13 @@ def hop_show():
 
 
 @pytest.fixture(scope="session")
-def flown_short(short_show):
-    """short_5 flown once to the end on ideal virtual drones (FastClock): (session, records, result).
+def flown_hop(hop_show):
+    """hop_5 flown once to the end on ideal virtual drones (FastClock): (session, records, result).
 
     Shared by the tests that only read a whole, undisturbed flight (its records and last state are
-    not changed by them); about 750 ticks of closed loop, so it is flown once per test session."""
+    not changed by them); about 450 ticks of closed loop, so it is flown once per test session."""
     rec = Recorder()
-    session = make_session(short_show, on_tick=rec)
+    session = make_session(hop_show, on_tick=rec)
     result = session.run()
     return session, rec.recs, result
 

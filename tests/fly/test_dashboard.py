@@ -1,7 +1,7 @@
 """The dashboard's renderings (pure) and the plain-line mode on a non-terminal.
 
-The renderings read the one undisturbed short_5 flight (``flown_short``, flown once); the plain
-mode prints while a flight runs, the shortest one (hop_5)."""
+The renderings read the one undisturbed hop_5 flight (``flown_hop``, flown once); the plain mode
+prints while a flight runs, of the same show."""
 
 import io
 
@@ -14,10 +14,10 @@ from showctl.ui.dashboard import Dashboard, active_text, render, status_line
 from tests.fly.conftest import Recorder, make_session
 
 
-def test_render_shows_every_column_and_the_event_feed(short_show, flown_short):
-    s, recs, _ = flown_short
+def test_render_shows_every_column_and_the_event_feed(hop_show, flown_hop):
+    s, recs, _ = flown_hop
     mid = recs[len(recs) // 2]
-    tel = LiveTelemetry(short_show)
+    tel = LiveTelemetry(hop_show)
     events = [Event(mid.t_s, EventKind.OPERATOR, (1,), "hold ben")]
     tel.publish(mid, s.runner.last_state, events, phase="show", prompt="h hold")
     buf = io.StringIO()
@@ -26,12 +26,12 @@ def test_render_shows_every_column_and_the_event_feed(short_show, flown_short):
     for word in ("drone", "link", "loc", "err m", "near m", "active", "slack", "command", "LP ms", "batt",
                  "ana", "eva", "bar:beat", "hold ben", "h hold"):
         assert word in out, word
-    assert short_show.music.format(mid.t_s) in out
+    assert hop_show.music.format(mid.t_s) in out
 
 
-def test_status_line_and_active_letters(short_show, flown_short):
-    s, recs, _ = flown_short
-    tel = LiveTelemetry(short_show)
+def test_status_line_and_active_letters(hop_show, flown_hop):
+    s, recs, _ = flown_hop
+    tel = LiveTelemetry(hop_show)
     tel.publish(recs[-1], s.runner.last_state, phase="done")
     line = status_line(tel.view())
     assert "landed 5" in line and "links 5/5" in line and "bar:beat" in line

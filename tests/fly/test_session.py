@@ -3,7 +3,7 @@
 Each run is hundreds of closed-loop ticks, so a test flies the shortest show that shows its
 behaviour: hop_5 (take off, hold a bar, land; 10.5 s) where the drones only need to be in the air,
 short_5 (a ring; 18.5 s) where they must be moving along their trajectories (resume, deadline
-misses). The undisturbed short_5 flight is flown once (``flown_short``)."""
+misses). The undisturbed hop_5 flight is flown once (``flown_hop``)."""
 
 import numpy as np
 import pytest
@@ -21,11 +21,11 @@ def by_time(recs, t):
     return next(r for r in recs if r.t_s >= t - 1e-9)
 
 
-def test_whole_show_lands_everyone(short_show, flown_short):
-    _, recs, res = flown_short
+def test_whole_show_lands_everyone(hop_show, flown_hop):
+    _, recs, res = flown_hop
     assert res.ok and len(res.landed) == 5 and not res.lost
     assert np.all(recs[-1].mode == LANDED)
-    assert recs[-1].t_s >= short_show.end_s
+    assert recs[-1].t_s >= hop_show.end_s
 
 
 def test_hold_then_resume_rejoins_at_a_bounded_speed(short_show):
@@ -55,15 +55,15 @@ def test_hold_then_resume_rejoins_at_a_bounded_speed(short_show):
     assert any(m.startswith("hold") for m in ops) and any(m.startswith("resume") for m in ops)
 
 
-def test_land_all_lands_in_place_through_the_controllers(short_show):
+def test_land_all_lands_in_place_through_the_controllers(hop_show):
     rec = Recorder()
-    s = make_session(short_show, keys=[(7.0, "l")], on_tick=rec)
+    s = make_session(hop_show, keys=[(5.0, "l")], on_tick=rec)  # in the hold bar, at 1.2 m
     res = s.run()
     assert res.ok
-    nxt = by_time(rec.recs, 7.0 + 2 * s.runner.options.dt_s)
+    nxt = by_time(rec.recs, 5.0 + 2 * s.runner.options.dt_s)
     assert np.all(nxt.mode == LANDING)
     assert np.all(nxt.status == int(LPStatus.OPTIMAL))  # the LPs fly the descent (separation kept)
-    assert rec.recs[-1].t_s >= short_show.end_s  # the show clock runs on; nobody takes off again
+    assert rec.recs[-1].t_s >= hop_show.end_s  # the show clock runs on; nobody takes off again
     assert np.all(rec.recs[-1].mode == LANDED)
 
 
