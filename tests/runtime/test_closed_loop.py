@@ -119,8 +119,10 @@ def test_same_seed_same_run():
 
 
 def test_head_on_default_controller_passes_safely():
-    # showctl's default (shared velocities, right-hand sidestep) resolves the same meeting
-    show = make_show([_line(-5, 5, 1.0, 1.5, 20.0), _line(5, -5, 1.0, 1.5, 20.0)], stage=STAGE)
+    # showctl's default (shared velocities, right-hand sidestep) resolves the same meeting; the lines
+    # end at 10 s and the drones are at the far ends by 9.5 s (at ±5.13 m at 11 s, ±5.00 m from 12 s),
+    # so the show ends at 13 s (a 20 s hold at the ends proved nothing more)
+    show = make_show([_line(-5, 5, 1.0, 1.5, 13.0), _line(5, -5, 1.0, 1.5, 13.0)], stage=STAGE)
     _, summary, recs = run(show, [[-5, 0, 1.5], [5, 0, 1.5]])
     p0, p1 = series(recs, "true_pose", 0)[:, :3], series(recs, "true_pose", 1)[:, :3]
     d = np.linalg.norm(p0 - p1, axis=1)
