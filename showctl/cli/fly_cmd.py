@@ -99,7 +99,8 @@ def fly(
     start_at: str = typer.Option(None, "--start-at", help="Start show time 0 at this local wall-clock time, HH:MM:SS."),
     force: bool = typer.Option(False, "--force", help="Skip the static clearance (validate)."),
     countdown: float = typer.Option(3.0, "--countdown", help="Seconds of countdown before show time 0."),
-    log: Path = typer.Option(None, "--log", help="Flight log (default runs/<show>-fly-<time>.mcap)."),
+    log: Path = typer.Option(None, "--log", help="Flight log (default runs/<show>-fly-<time>.mcap; never an existing file)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --log file (never an input)."),
     distributed: bool = typer.Option(False, "--distributed", help="One agent process per drone over Zenoh, and a conductor."),
     no_dashboard: bool = typer.Option(False, "--no-dashboard", help="Plain status lines instead of the live dashboard."),
     speedup: float = typer.Option(1.0, "--speedup", help="Tests only: run the show clock X times faster than real time.", hidden=True),
@@ -136,8 +137,11 @@ def fly(
             raise ConfigError("--speedup is for virtual drones only")
         delay = parse_start_at(start_at, time.time())
         start_in = countdown if delay is None else delay
-        log_path = log or Path("runs") / f"{show_path.stem}-fly-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
-        log_path.parent.mkdir(parents=True, exist_ok=True)
+        from showctl.outputs import plan_output
+
+        plan = plan_output(log, Path("runs") / f"{show_path.stem}-fly-{time.strftime('%Y%m%d-%H%M%S')}.mcap",
+                           inputs=[show_path, fleet_path], overwrite=overwrite, kind="log", make_parents=True)
+        log_path = plan.prepare_log()
         opts = FlyOptions(rate_hz=rate, settle_timeout_s=settle_timeout)
         if distributed:
             from showctl.runtime.conductor import ConductorConfig, run_conductor
@@ -194,10 +198,15 @@ def fly(
     aborted = [False]
     from showctl.flightlog.writer import FlightLogWriter
 
-    writer = FlightLogWriter(log_path, show, {"kind": "fly", "faults": faults if fleet_path is None else None,
-                                             "seed": seed, "fleet": None if fleet_path is None else str(fleet_path),
-                                             "speedup": speedup, "controller": cfg.model_dump(mode="json")},
-                             background=True)
+    try:
+        writer = FlightLogWriter(log_path, show, {"kind": "fly", "faults": faults if fleet_path is None else None,
+                                                 "seed": seed, "fleet": None if fleet_path is None else str(fleet_path),
+                                                 "speedup": speedup, "controller": cfg.model_dump(mode="json")},
+                                 background=True, overwrite=overwrite)
+    except ShowctlError as exc:  # e.g. the log appeared meanwhile: nothing has flown
+        _disarm_quietly(fleet)
+        fleet.close()
+        raise fail(exc) from None
     interp = KeyInterpreter(show.drone_names)
     script = parse_key_script(keys)
     term_keys = None
@@ -254,7 +263,10 @@ def fly(
     console.print(Text(verdict.text, style="bold green" if verdict.flown else "bold red"), soft_wrap=True)
     console.print(f"control loop work per tick: p50 {result.tick_p50_ms:.2f} ms, p99 {result.tick_p99_ms:.2f} ms, "
                   f"max {result.tick_max_ms:.2f} ms (period {1e3 / rate:.1f} ms)", highlight=False)
-    console.print(f"flight log: {result.log_path or log_path}", highlight=False)
+    h = result.log_health
+    console.print(f"flight log: {result.log_path or log_path}"
+                  + ("" if h is None or h.ok else f" — {h.describe(flight_end_s=result.end_s)}"),
+                  highlight=False, markup=False, soft_wrap=True)
     raise typer.Exit(0 if result.ok else 1)
 
 
@@ -336,11 +348,16 @@ def bench_fly(
     start: float = typer.Option(0.0, "--start", help="Show time to start at (drones start at their homes)."),
     rate: float = typer.Option(40.0, "--rate"),
     faults: str = typer.Option("lab", "--faults"),
-    log: Path = typer.Option(Path("runs/bench-fly.mcap"), "--log", help="Flight log (background writer), as in fly."),
+    log: Path = typer.Option(None, "--log", help="Flight log (background writer), as in fly (default runs/bench-fly.mcap, "
+                                                 "a free name)."),
     backend: str = typer.Option("vertex", "--backend", help="LP backend (as fly)."),
     inline_physics: bool = typer.Option(False, "--inline-physics",
                                         help="Integrate the virtual drones' physics inside the tick (as rehearsals do) "
                                              "instead of in their own thread while the loop sleeps (as fly does)."),
+    mavlink_fleet: bool = typer.Option(False, "--fleet", help="Also fly the show on virtual MAVLink drones (ArduCopter "
+                                                              "look-alikes) served by their own process, through a MAVLink "
+                                                              "fleet, and give the tick p99 ratio to the simulator's run."),
+    as_json: bool = typer.Option(False, "--json", help="With --fleet: the figures as JSON."),
 ) -> None:
     """The fly control loop in one process at RATE Hz in real time on virtual drones: tick work p99.
 
@@ -355,10 +372,34 @@ def bench_fly(
     from showctl.runtime.fly import FlyOptions, FlySession, OperatorAction, show_clock, virtual_fleet
     from showctl.ui.dashboard import Dashboard
 
+    from showctl.outputs import plan_output
+
+    if mavlink_fleet:
+        import json as _json
+        import tempfile
+
+        from showctl.bench.fly import bench_fly_fleet
+
+        work = Path(tempfile.mkdtemp(prefix="showctl-bench-fly-"))
+        r = bench_fly_fleet(show_path, duration_s=duration, rate_hz=rate, backend=backend,
+                            faults="ideal" if faults == "lab" else faults, workdir=work)
+        if as_json:
+            typer.echo(_json.dumps(r, indent=1))
+            return
+        for key in ("sim", "mavlink"):
+            row = r[key]
+            typer.echo(f"{row['fleet']:>12}: {row['n_drones']} drones, {row['ticks']} ticks at {rate:g} Hz: tick work p50 "
+                       f"{row['tick_p50_ms']:.2f} ms, p99 {row['tick_p99_ms']:.2f} ms, max {row['tick_max_ms']:.2f} ms; "
+                       f"deadline misses {row['deadline_misses']}; {row['verdict']}")
+        typer.echo(f"MAVLink / SimFleet tick p99: {r['p99_ratio']:.2f} (target ≤ 1.2); logs in {work}")
+        return
     show = load_show(show_path)
     cfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / rate)
+    try:
+        log = plan_output(log, Path("runs/bench-fly.mcap"), kind="log", make_parents=True).prepare_log()
+    except ShowctlError as exc:
+        raise fail(exc) from None
     fleet = virtual_fleet(show, faults, 0)
-    log.parent.mkdir(parents=True, exist_ok=True)
     writer = FlightLogWriter(log, show, {"kind": "bench-fly"}, background=True)
     session = FlySession(show, fleet, LPController(cfg, backend), show_clock(0.2),
                          FlyOptions(rate_hz=rate, background_physics=not inline_physics), writer=writer)

@@ -96,3 +96,21 @@ def test_a_complete_log_is_ok(hop_show, tmp_path):
     result = make_session(hop_show, writer=writer).run()
     assert result.log_ok and result.ok and result.log_health.ok
     assert read_log(tmp_path / "ok.mcap").n_ticks == result.summary.ticks
+
+
+def test_fly_never_writes_over_an_existing_log_or_its_show(tmp_path):
+    """`fly --log EXISTING` is refused before anything flies (exit 2, the file untouched); the show
+    file itself is never a log, even with --overwrite."""
+    from typer.testing import CliRunner
+
+    from showctl.cli import app
+    from tests.fly.conftest import HOP
+
+    old = tmp_path / "old.mcap"
+    old.write_bytes(b"precious")
+    r = CliRunner().invoke(app, ["fly", str(HOP), "--log", str(old), "--countdown", "0", "--no-dashboard"])
+    assert r.exit_code == 2 and "already exists" in " ".join(r.output.split()) and old.read_bytes() == b"precious"
+    show = tmp_path / "hop.yaml"
+    show.write_bytes(HOP.read_bytes())
+    r = CliRunner().invoke(app, ["fly", str(show), "--log", str(show), "--overwrite", "--countdown", "0"])
+    assert r.exit_code == 2 and show.read_bytes() == HOP.read_bytes()
