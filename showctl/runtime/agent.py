@@ -362,7 +362,7 @@ def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, 
             writer = FlightLogWriter(cfg.log_path, mine, {"kind": "agent", "drone": name, "show_hash": full_hash,
                                                           "faults": cfg.faults, "seed": cfg.seed + me,
                                                           "speedup": cfg.speedup, "epoch": f"{sync.epoch:016x}"},
-                                     background=True)
+                                     display_rate_hz=0.0, background=True)  # the Foxglove scene is the conductor's
         except ShowctlError as exc:
             log(f"{name}: refused: {exc}")
             sub_ctl.undeclare()

@@ -1,8 +1,15 @@
 """`showctl fly --distributed`: five agent processes over Zenoh on loopback (multicast scouting off,
-the conductor listening on a free loopback port, the agents connected to it), in real time."""
+the conductor listening on a free loopback port, the agents connected to it), in real time. By
+default over mutual TLS with ephemeral keys for the run; every message signed (tests/security)."""
 
+import os
+import re
+import shutil
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,9 +43,16 @@ def test_five_agents_fly_the_show_over_zenoh(tmp_path):
     out = p.stdout + p.stderr
     assert p.returncode == 0, out + "\n".join(agents.values())
     assert "5 agents ready" in out and "landed 5/5" in out
-    assert "rejected 0" in out
+    assert "mutual TLS + access control" in out and "ephemeral keys" in out
+    assert "rejected 0; agents rejected 0" in out
     for name, text in agents.items():
-        assert "matches, clock offset" in text and "done, landed" in text, (name, text)
+        assert "matches, clock offset" in text and "signed by the conductor" in text and "done, landed" in text, (name, text)
+        # each agent's own flight log: its drone's ticks to the landing
+        own = read_log(tmp_path / "dist-agents" / f"{name}.mcap")
+        assert own.n_drones == 1 and own.show.drone_names == (name,)
+        assert own.mode[-1, 0] == int(DroneMode.LANDED) and np.nanmax(own.est_pose[:, 0, 2]) > 1.0
+    keys_dir = re.search(r"keys (\S+)/agents/ana", agents["ana"]).group(1)
+    assert not Path(keys_dir).exists()  # the ephemeral keys are gone with the run
     flown = read_log(log)
     assert flown.n_drones == 5 and flown.t_s[-1] >= 10.5
     assert np.all(flown.mode[-1] == int(DroneMode.LANDED))
@@ -74,3 +88,62 @@ def test_killing_one_agent_is_reported_and_the_others_keep_flying(tmp_path):
     # still in the air after the kill (held where they were: near the end of the 1.2 m take-off,
     # 0.98 m in one CI run, so "flying" is judged well clear of the ground, not at a show height)
     assert np.nanmax(flown.est_pose[after][:, others, 2]) > 0.5
+
+
+def _pids(tmp_path) -> list[int]:
+    out = []
+    for n in NAMES:
+        m = re.search(r"agent pid (\d+)", (tmp_path / "dist-agents" / f"{n}.log").read_text())
+        if m:
+            out.append(int(m.group(1)))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_a_killed_conductor_leaves_each_agents_landing_in_its_own_log(tmp_path):
+    # SIGKILL the conductor at about 4 s of show time: its log stops there; each agent lands its
+    # drone after 3 s of silence and writes the landing into its own flight log
+    log = tmp_path / "dist.mcap"
+    p = subprocess.Popen([*SHOWCTL, "fly", str(HOP), "--distributed", "--countdown", "0.5", "--log", str(log),
+                          "--settle-timeout", "2", "--speedup", "0.5"], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True)
+    agent_log = tmp_path / "dist-agents" / "eva.log"
+    pids: list[int] = []
+    keys_dir = None
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not (agent_log.exists() and "show time 0" in agent_log.read_text()):
+            time.sleep(0.1)
+        assert "show time 0" in agent_log.read_text(), p.poll()
+        pids = _pids(tmp_path)
+        keys_dir = re.search(r"keys (\S+)/agents/eva", agent_log.read_text()).group(1)
+        time.sleep(0.5 / 0.5 + 4.0 / 0.5)  # the countdown, then 4 s of show time at half speed
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=10)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and any(_alive(pid) for pid in pids):
+            time.sleep(0.2)
+        texts = {n: (tmp_path / "dist-agents" / f"{n}.log").read_text() for n in NAMES}
+        for name in NAMES:
+            assert "done, landed" in texts[name], (name, texts[name])
+            own = read_log(tmp_path / "dist-agents" / f"{name}.mcap")
+            assert own.mode[-1, 0] == int(DroneMode.LANDED), name
+            assert any("conductor silent" in e.message for e in own.events), name
+            t_kill = own.t_s[np.argmax(own.mode[:, 0] == int(DroneMode.LANDING))]
+            assert 4.0 < t_kill < 9.0, (name, t_kill)  # the kill, then 3 s of silence (wall, at half speed)
+            assert np.nanmax(own.est_pose[:, 0, 2]) > 0.5  # it was flying when the conductor died
+    finally:
+        if p.poll() is None:
+            p.kill()
+        for pid in pids:  # only the agents this test started, by pid
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        if keys_dir and Path(keys_dir).name.startswith("showctl-keys-"):
+            shutil.rmtree(keys_dir, ignore_errors=True)  # the dead conductor's ephemeral keys
