@@ -1,8 +1,9 @@
 """Closed-loop safety scenarios held as regression tests (issue 9): bounds, no timings.
 
-Each scenario flies whole seconds of closed loop in the simulator (swap8 47 s, swap100 213 s on
-shared cores); they are marked slow and run in the full test command only. The quick command
-keeps closed-loop safety in tests/runtime/test_closed_loop.py (head-on meetings)."""
+Each scenario flies whole seconds of closed loop in the simulator (swap100 68 s of CPU, the paper's
+frozen swap 39 s, the others 14-19 s on a lightly loaded machine); they are marked slow and run in
+the full test command only. The quick command keeps closed-loop safety in
+tests/runtime/test_closed_loop.py (head-on meetings)."""
 
 import numpy as np
 import pytest
@@ -61,7 +62,13 @@ def test_default_controller_meets_the_swap_targets(n, radius_m, move_s):
     # right-hand rule turn the crush into a roundabout (without them 4 % arrived in time). 100 on a
     # 20 m circle (docs/safety.md: 0.98–1.05 m over seeds 0–11): before the slide target the last
     # drones waited outside the goal ring; before the lag distance the crush came to 0.85 m.
-    sc = antipodal_swap(n, radius_m, move_s, name=f"swap{n}")
+    # Flown for 1 + 3·move_s (bench safety: 1 + 6·move_s). Arrival is judged at 2× nominal,
+    # 2·(1 + move_s): 7 s (swap8, swap24) and 15 s (swap100) before the end. Measured (lab, seed 0,
+    # the bench's length): the last drone in for good at 9.1 / 13.2 / 26.4 s, the closest pair at
+    # 5.7 / 7.6 / 6.3 s, and after 2× nominal no pair closer than 4.58 / 1.56 / 1.24 m: the bench's
+    # remaining 24-48 s only hover at the goals. (The paper's frozen ring above is flown whole: its
+    # closest pair with the lag distance came at 25.5 s.)
+    sc = antipodal_swap(n, radius_m, move_s, total_factor=3.0, name=f"swap{n}")
     r = run_lp(sc, _cfg(sc), "showctl")
     assert r.arrived_share == 1.0
     assert r.min_separation_m >= 0.95
