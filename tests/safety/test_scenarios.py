@@ -31,7 +31,10 @@ def _paper(sc, **upd):
 def test_paper_controller_freezes_in_the_swap(swap8):
     # the known limit of the paper's model at its a_max 0.2: head-on drones stop (nothing pushes
     # sideways, and the rows' braking budget keeps them far apart)
-    r = run_lp(swap8, _paper(swap8, a_max_mps2=(0.2, 0.2, 0.2)), "paper")
+    # (only the arrivals are judged on this run, at 2× nominal = 18 s: flown to 25 s, not 49 s; a
+    # shorter run can only count more drones as arrived and staying, never fewer)
+    short = antipodal_swap(8, 6.0, 8.0, total_factor=3.0, name="swap8")
+    r = run_lp(short, _paper(short, a_max_mps2=(0.2, 0.2, 0.2)), "paper")
     assert r.arrived_share <= 0.25
     # its rows bound the *command*; the closed loop lags it and the ring closed to 0.76–0.80 m
     # (seeds 0, 1). With the lag distance in the bound the same rows hold: 0.98 m, still frozen.
