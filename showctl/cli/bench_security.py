@@ -19,9 +19,9 @@ def bench_security(
 ) -> None:
     """Ed25519 sign/verify, a state message sent and received signed vs unsigned (medians, µs),
     the cheap rejections, and the CPU an agent and the conductor spend on signatures at 40 Hz
-    (over tcp/ and over mutual TLS) against the budget (10 % of one core for 16 peers within an
-    agent's verify radius, over tcp/)."""
-    from showctl.security.bench import AGENT_BUDGET_CORE_SHARE, BUDGET_NEAR_PEERS, run_security_bench
+    (over tcp/ and over mutual TLS) against the budget: 10 % of one core, over mutual TLS with 16
+    peers within an agent's verify radius and 50 beyond, over tcp/ with 8 within it."""
+    from showctl.security.bench import AGENT_BUDGET_CORE_SHARE, run_security_bench
 
     r = run_security_bench(block, repeats)
     if as_json:
@@ -43,5 +43,6 @@ def bench_security(
     console.print(t)
     for what, share in r.cpu_share.items():
         console.print(f"  {what}: {share:.1%} of one core", highlight=False)
-    console.print(f"budget: ≤ {AGENT_BUDGET_CORE_SHARE:.0%} of one core for {BUDGET_NEAR_PEERS} peers within the radius "
-                  f"at 40 Hz: {'met' if r.budget_met else 'NOT met'}", highlight=False)
+    cases = ", ".join(f"{k} {v:.1%}" for k, v in r.budget.items())
+    console.print(f"budget: an agent's signature work ≤ {AGENT_BUDGET_CORE_SHARE:.0%} of one core at 40 Hz ({cases}): "
+                  f"{'met' if r.budget_met else 'NOT met'}", highlight=False)

@@ -438,12 +438,15 @@ class ZenohBus:
         last = self._verified_mono[i]
         if not math.isfinite(last) or msg.status != self._verified_status[i]:
             return True
+        since = self._mono() - last
+        if since < self.far_verify_period_s:  # the near period is the shorter: not due either way
+            return False
         own, r = self._own_pos, self.verify_radius_m
         # near when it says so or when its last verified state did: a state claiming to be far
         # does not stretch its own audit period
         near = not np.isfinite(own).all() or np.linalg.norm(np.asarray(msg.position_m) - own) <= r or \
             np.linalg.norm(self._verified_pos[i] - own) <= r
-        return self._mono() - last >= (self.far_verify_period_s if near else self.audit_far_s)
+        return near or since >= self.audit_far_s
 
     def _wanted(self, i: int, msg: StateMessage) -> bool:
         """Verify this state now? Always for a peer near this drone (claimed or last verified

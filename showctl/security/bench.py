@@ -13,21 +13,29 @@ Measured, each against its unsigned counterpart in the same run:
 From these follows the CPU an agent spends on its peers' states at 40 Hz beyond what unsigned
 states cost — over plain TCP every state of the peers within the verify radius and the others once
 a second; over mutual TLS audits only (one a second within the radius, one per 10 s beyond) — and
-the conductor on its agents' telemetry, against the budget (:data:`AGENT_BUDGET_CORE_SHARE` of
-one core for :data:`BUDGET_NEAR_PEERS` peers within the radius, over plain TCP).
+the conductor on its agents' telemetry, against the budget (:data:`AGENT_BUDGET_CORE_SHARE` of one core: over mutual TLS
+with :data:`BUDGET_NEAR_PEERS` peers within the radius and :data:`BUDGET_FAR_PEERS` beyond, over
+plain TCP with :data:`BUDGET_NEAR_PEERS_TCP` within the radius).
 """
 
 from __future__ import annotations
 
+import gc
 import statistics
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 AGENT_BUDGET_CORE_SHARE = 0.10
-"""An agent's signature work on its peers' states: at most this share of one core..."""
+"""An agent's signature work (signing its own messages, checking its peers'): at most this share
+of one core at 40 Hz..."""
 BUDGET_NEAR_PEERS = 16
-"""...with this many peers within its verify radius, at 40 Hz."""
+BUDGET_FAR_PEERS = 50
+"""...over mutual TLS (the default, and the only transport off loopback) with this many peers
+within its verify radius and this many beyond..."""
+BUDGET_NEAR_PEERS_TCP = 8
+"""...and over plain tcp/ (loopback only: every state of a peer within the radius verified) with
+this many peers within the radius."""
 RATE_HZ = 40.0
 FAR_PERIOD_S = 1.0
 
@@ -52,6 +60,8 @@ class SecurityBench:
     receive_ratio: float = 0.0
     cpu_share: dict[str, float] = field(default_factory=dict)
     """Derived shares of one core (verify and sign at 40 Hz)."""
+    budget: dict[str, float] = field(default_factory=dict)
+    """The budget's cases and their shares of one core."""
     budget_met: bool = False
 
     def as_dict(self) -> dict:
@@ -59,13 +69,29 @@ class SecurityBench:
 
 
 def _median_us(fn: Callable[[int], None], block: int, repeats: int) -> float:
-    """Median over ``repeats`` of (time of ``fn(block)``) / block, µs."""
+    """Median over ``repeats`` of (time of ``fn(block)``) / block, µs (the garbage collector is
+    run before and kept off during each block: its passes are not what is measured)."""
     out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(block)
-        out.append((time.perf_counter() - t0) / block * 1e6)
+        gc.collect()
+        gc.disable()
+        try:
+            t0 = time.perf_counter()
+            fn(block)
+            out.append((time.perf_counter() - t0) / block * 1e6)
+        finally:
+            gc.enable()
     return float(statistics.median(out))
+
+
+def _interleaved_medians_us(fns: list[Callable[[int], None]], block: int, repeats: int) -> list[float]:
+    """Like :func:`_median_us` for several functions, their blocks taken in turn (one of each per
+    repeat), so that a change of the machine's load falls on all of them alike."""
+    out: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for k, fn in enumerate(fns):
+            out[k].append(_median_us(fn, block, 1))
+    return [float(statistics.median(o)) for o in out]
 
 
 class _Handle:
@@ -87,14 +113,20 @@ class _Session:
 
 
 class _Sample:
+    """A Zenoh sample as a subscriber callback gets it (key, payload.to_bytes())."""
+
+    __slots__ = ("key_expr", "_data")
+
     def __init__(self, key: str, data: bytes) -> None:
         self.key_expr = key
+        self._data = data
 
-        class _P:
-            def to_bytes(_self) -> bytes:
-                return data
+    @property
+    def payload(self) -> _Sample:
+        return self
 
-        self.payload = _P()
+    def to_bytes(self) -> bytes:
+        return self._data
 
 
 def run_security_bench(block: int = 300, repeats: int = 7) -> SecurityBench:
@@ -139,20 +171,24 @@ def run_security_bench(block: int = 300, repeats: int = 7) -> SecurityBench:
         for i in range(b):
             sealer.seal(key, encode_state(msg(i + 1), (0.1, 0.0, 0.0)), seq=i + 1)
 
-    send_unsigned_us = _median_us(send_unsigned, block, repeats)
-    send_signed_us = _median_us(send_signed, block, repeats)
+    send_unsigned_us, send_signed_us = _interleaved_medians_us([send_unsigned, send_signed], block, repeats)
 
     # receiving: the real bus, fed samples as Zenoh's callback would
-    n_msgs = block * repeats * 2 + 10
+    n_msgs = block * repeats + 10
     plain = [_Sample(key, encode_state(msg(i + 1), (0.1, 0.0, 0.0))) for i in range(n_msgs)]
     seals = [_Sample(key, sealer.seal(key, encode_state(msg(i + 1), (0.1, 0.0, 0.0)), seq=i + 1)) for i in range(n_msgs)]
     bus_u = ZenohBus(_Session(), prefix, names, 0)
     verifier = Verifier(bundle, show_hash, key_owner(prefix, names), epoch, rate_hz=1e12, burst=1e12)
     bus_s = ZenohBus(_Session(), prefix, names, 0, verifier=verifier)
-    it_u, it_s = iter(plain), iter(seals)
-    receive_unsigned_us = _median_us(lambda b: [bus_u._on_sample(next(it_u)) for _ in range(b)], block, repeats)
-    receive_signed_us = _median_us(lambda b: [bus_s._on_sample(next(it_s)) for _ in range(b)], block, repeats)
+    v_tls = Verifier(bundle, show_hash, key_owner(prefix, names), epoch, rate_hz=1e12, burst=1e12)
+    bus_t = ZenohBus(_Session(), prefix, names, 0, verifier=v_tls, transport_origin=True, far_verify_period_s=1e9)
+    it_u, it_s, it_t = iter(plain), iter(seals), iter(seals)
+    receive_unsigned_us, receive_signed_us, receive_tls_origin_us = _interleaved_medians_us(
+        [lambda b: [bus_u._on_sample(next(it_u)) for _ in range(b)],
+         lambda b: [bus_s._on_sample(next(it_s)) for _ in range(b)],
+         lambda b: [bus_t._on_sample(next(it_t)) for _ in range(b)]], block, repeats)
     assert bus_s.n_rejected == 0 and verifier.accepted == block * repeats, "the signed messages were not all accepted"
+    assert v_tls.taken_unverified == block * repeats - 1, "over TLS the states were not taken on the transport's word"
     replay = seals[0]
     reject_replayed_us = _median_us(lambda b: [bus_s._on_sample(replay) for _ in range(b)], block, repeats)
     other = Sealer(ben.signing_key, show_hash, epoch + 1)
@@ -163,11 +199,6 @@ def run_security_bench(block: int = 300, repeats: int = 7) -> SecurityBench:
     forged = _Sample(key, bytes(forged_wire))
     reject_forged_us = _median_us(lambda b: [bus_s._on_sample(forged) for _ in range(b)], block, repeats)
 
-    v_tls = Verifier(bundle, show_hash, key_owner(prefix, names), epoch, rate_hz=1e12, burst=1e12)
-    bus_t = ZenohBus(_Session(), prefix, names, 0, verifier=v_tls, transport_origin=True, far_verify_period_s=1e9)
-    it_t = iter(seals)
-    receive_tls_origin_us = _median_us(lambda b: [bus_t._on_sample(next(it_t)) for _ in range(b)], block, repeats)
-    assert v_tls.taken_unverified == block * repeats - 1, "over TLS the states were not taken on the transport's word"
 
     res = SecurityBench(sign_us, verify_us, send_unsigned_us, send_signed_us, receive_unsigned_us, receive_signed_us,
                         receive_tls_origin_us, reject_replayed_us, reject_wrong_epoch_us, reject_forged_us, repeats,
@@ -178,11 +209,11 @@ def run_security_bench(block: int = 300, repeats: int = 7) -> SecurityBench:
     extra_tls = max(0.0, receive_tls_origin_us - receive_unsigned_us) * 1e-6
     own = (send_signed_us - send_unsigned_us) * 1e-6  # the agent signs its state and telemetry
     shares = {}
-    for near, far_n in ((4, 0), (BUDGET_NEAR_PEERS, 0), (BUDGET_NEAR_PEERS, 50), (BUDGET_NEAR_PEERS, 1000)):
+    for near, far_n in ((4, 0), (BUDGET_NEAR_PEERS_TCP, 0), (BUDGET_NEAR_PEERS, 0), (BUDGET_NEAR_PEERS, 1000)):
         verified = near * RATE_HZ + far_n / FAR_PERIOD_S
         shares[f"agent, tcp: {near} peers within the radius at 40 Hz + {far_n} beyond at 1 Hz"] = \
             extra * verified + own * 2 * RATE_HZ
-    for near, far_n in ((BUDGET_NEAR_PEERS, 0), (BUDGET_NEAR_PEERS, 50)):
+    for near, far_n in ((BUDGET_NEAR_PEERS, 0), (BUDGET_NEAR_PEERS, BUDGET_FAR_PEERS)):
         audits = near / FAR_PERIOD_S + far_n / 10.0
         shares[f"agent, tls: {near} peers within the radius + {far_n} beyond (audits 1 Hz / 0.1 Hz)"] = \
             extra * audits + extra_tls * ((near + far_n) * RATE_HZ - audits) + own * 2 * RATE_HZ
@@ -190,6 +221,11 @@ def run_security_bench(block: int = 300, repeats: int = 7) -> SecurityBench:
         shares[f"conductor, tcp: telemetry of {n} drones at 40 Hz"] = extra * n * RATE_HZ
         shares[f"conductor, tls: telemetry of {n} drones (audits 1 Hz)"] = extra * n + extra_tls * n * (RATE_HZ - 1)
     res.cpu_share = shares
-    res.budget_met = shares[f"agent, tcp: {BUDGET_NEAR_PEERS} peers within the radius at 40 Hz + 0 beyond at 1 Hz"] \
-        <= AGENT_BUDGET_CORE_SHARE
+    res.budget = {
+        f"tls, {BUDGET_NEAR_PEERS} + {BUDGET_FAR_PEERS} peers":
+            shares[f"agent, tls: {BUDGET_NEAR_PEERS} peers within the radius + {BUDGET_FAR_PEERS} beyond "
+                   "(audits 1 Hz / 0.1 Hz)"],
+        f"tcp, {BUDGET_NEAR_PEERS_TCP} peers":
+            shares[f"agent, tcp: {BUDGET_NEAR_PEERS_TCP} peers within the radius at 40 Hz + 0 beyond at 1 Hz"]}
+    res.budget_met = all(v <= AGENT_BUDGET_CORE_SHARE for v in res.budget.values())
     return res

@@ -149,6 +149,7 @@ class Verifier:
         self.taken_unverified = 0
         """Messages taken on the transport's word (:meth:`take_unverified`), included in ``accepted``."""
         self._windows: dict[str, ReplayWindow] = {}
+        self._owners: dict[str, str | None] = {}
         self._buckets: dict[str, TokenBucket] = {}
         self._lock = threading.Lock()
 
@@ -169,7 +170,7 @@ class Verifier:
         if env is None:
             self.reject(key_expr, UNSIGNED)
             return None
-        party = self.owner(key_expr)
+        party = self._owner(key_expr)
         if party is None or self.bundle.public_key(party) is None:
             self.reject(key_expr, NOT_SIGNED_KEY)
             return None
@@ -198,7 +199,7 @@ class Verifier:
         if not ok:
             self.reject(key, OVER_BUDGET)
             return OVER_BUDGET
-        pub = self.bundle.public_key(self.owner(key) or "")
+        pub = self.bundle.public_key(self._owner(key) or "")
         good = pub is not None and _env.verify(pub, env, self.show_hash)
         with self._lock:
             self.n_verified += 1
@@ -235,6 +236,16 @@ class Verifier:
         if env is None or not self.verify(env):
             return None
         return env
+
+    def _owner(self, key: str) -> str | None:
+        """``owner(key)``, remembered for the show's few keys (a flood of new keys is not remembered)."""
+        try:
+            return self._owners[key]
+        except KeyError:
+            party = self.owner(key)
+            if party is not None and len(self._owners) < 4096:
+                self._owners[key] = party
+            return party
 
     def _window(self, key: str) -> ReplayWindow:
         w = self._windows.get(key)

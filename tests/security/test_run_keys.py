@@ -44,7 +44,7 @@ def test_bench_security_reports_medians_ratios_and_the_budget():
 
     r = run_security_bench(block=4, repeats=1)
     assert r.verify_us > 0 and r.sign_us > 0 and r.receive_ratio > 1.0 and r.send_ratio > 1.0
-    assert any(k.startswith("agent, tcp: 16 peers") for k in r.cpu_share)
+    assert any(k.startswith("agent, tcp: 8 peers") for k in r.cpu_share) and len(r.budget) == 2
     assert any(k.startswith("agent, tls: 16 peers") for k in r.cpu_share)
     out = CliRunner().invoke(app, ["bench", "security", "--block", "3", "--repeats", "1", "--json"])
     assert out.exit_code == 0, out.output
