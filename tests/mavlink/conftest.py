@@ -61,9 +61,14 @@ def virtual_fleet(count: int, command_mode: str = "attitude", profile: str = "be
     """Start ``count`` virtual drones and a connected MavlinkFleet; stop both on exit.
 
     The drones' estimators are ready after ``estimator_start_s`` (default here 0.3 s of simulated
-    time, instead of the firmware-like 3 s), so tests do not wait for them."""
+    time, instead of the firmware-like 3 s), so tests do not wait for them. Their HEARTBEAT runs at
+    ``heartbeat_rate_hz`` 4 Hz here instead of ArduCopter's 1 Hz: the fleet confirms each mode
+    change and arming from the heartbeat, which cost up to 1 s of real time per step (measured:
+    prepare 0.95 s and arm 1.0 s at 1 Hz, 0.23 s each at 4 Hz). The 1 Hz rate is flown end to end
+    in test_fly_mavlink.py (VirtualDrones' default) and on SITL."""
     port = free_udp_ports(count)
     server_kw.setdefault("estimator_start_s", 0.3)
+    server_kw.setdefault("heartbeat_rate_hz", 4.0)
     vd = VirtualDrones(count, port, profile=profile, **server_kw)
     fleet = None
     try:

@@ -77,8 +77,9 @@ def test_connect_reads_speeds_arm_takeoff_hover_land() -> None:
             fleet.disarm([0])  # in the air: the vehicle refuses
         fleet.land()
         # LAND mode from ~0.8 m: 0.5 m/s down, landed 1.5 s after touch-down, disarmed 0.5 s later,
-        # seen in the next 1 Hz HEARTBEAT: 4.5 s on a quiet machine, so 6 s failed on shared cores
-        # (a stalled climb loop leaves the drones higher). An upper bound, not a timing claim.
+        # seen in the next HEARTBEAT: 4.5 s with ArduCopter's 1 Hz heartbeat on a quiet machine, so
+        # 6 s failed on shared cores (a stalled climb loop leaves the drones higher). An upper
+        # bound, not a timing claim.
         assert wait_for(lambda: state(fleet).on_ground.all() and not any(
             fleet.armed(i) for i in range(3)), 20.0)
 
