@@ -17,9 +17,11 @@ drone's name equal to the one in the key and known to the show with the same ind
 number the envelope's, its show time at most :data:`FUTURE_BOUND_S` ahead of the receiver's show
 clock and newer than the drone's last accepted state. Every rejection is counted by key and reason.
 
-Signatures are verified in Zenoh's callback thread, never in the control loop's; an agent verifies
-every state of the peers within its ``verify_radius_m`` (the ones it may have to avoid), the others
-once per ``far_verify_period_s`` or when their status changes (:class:`ZenohBus`).
+Signatures are verified in Zenoh's callback thread, never in the control loop's. Over plain TCP an
+agent verifies every state of the peers within its ``verify_radius_m`` (the ones it may have to
+avoid), the others once per ``far_verify_period_s`` or when their status changes; over mutual TLS
+with the show's access control it takes a peer's states on the transport's word and audits them
+(:class:`ZenohBus`, ``transport_origin``).
 
 With a ``tls/`` endpoint the session also runs Zenoh's mutual TLS and access control
 (:mod:`showctl.security.transport`, :func:`open_session`).
