@@ -393,7 +393,10 @@ class ZenohBus:
         return self.validator.n_rejected + (self.verifier.n_rejected if self.verifier is not None else 0)
 
     def _on_sample(self, sample) -> None:
-        key, data = str(sample.key_expr), sample.payload.to_bytes()
+        key = str(sample.key_expr)
+        if key == self._key:  # this drone's own states, delivered back by the local session
+            return
+        data = sample.payload.to_bytes()
         if self.verifier is None:
             got = self.validator.check_with_intent(key, data)
         else:
