@@ -33,16 +33,15 @@ def test_dropout_over_mavlink_makes_the_lp_hover_that_drone() -> None:
         fleet.arm_for_show()
         climb = np.array([[0.0, 0.0, 1.0, 0.0]] * 2)  # attitude mode: the climb rate takes it off
         assert wait_for(lambda: (fleet.send(fleet.clock(), climb),
-                                 bool(np.all(fleet.read_state(fleet.clock()).pose[:, 2] > 0.9)))[1], 5.0)
+                                 bool(np.all(fleet.read_state(fleet.clock()).pose[:, 2] > 0.9)))[1], 15.0)
         fleet.send(fleet.clock(), np.zeros((2, 4)))
         t0 = fleet.clock()
         start = fleet.read_state(t0).pose[:, :3].copy()
         speed = 0.6  # both drones asked to fly east at 0.6 m/s
-        vd.schedule_dropout(0, vd.t_s + 0.8, vd.t_s + 10.0)
         log = []
         ev = threading.Event()
-        end = time.monotonic() + 2.6
-        while time.monotonic() < end:
+
+        def control_step() -> None:
             t = fleet.clock()
             s = fleet.read_state(t)
             tau = t - t0
@@ -55,14 +54,30 @@ def test_dropout_over_mavlink_makes_the_lp_hover_that_drone() -> None:
             log.append((tau, res.fresh.copy(), s.velocity[:, 0].copy(), fleet.tracker(0).lpn_count,
                         fleet.tracker(1).lpn_count))
             ev.wait(cfg.dt_s)
+
+        # Fly east until both drones cruise. The LP bounds the change of velocity per control step
+        # (a·Δt), so how long the ramp takes in real time depends on how often this loop gets the
+        # CPU: the dropout starts once they cruise, not at a fixed time (at 0.8 s of real time, a
+        # loaded machine once had the drone at 0.23 m/s mean over the 'before' window).
+        deadline = time.monotonic() + 20.0
+        while not (log and np.all(log[-1][2] > 0.45)):
+            assert time.monotonic() < deadline, "the drones never reached 0.45 m/s"
+            control_step()
+        cruise = len(log) - 1
+        tau_drop = fleet.clock() - t0 + 0.3
+        vd.schedule_dropout(0, vd.t_s + 0.3, vd.t_s + 10.0)
+        # then on, until 1.8 s into the dropout and at least 10 steps a second into it
+        while not (log[-1][0] > tau_drop + 1.8 and sum(x[0] > tau_drop + 1.0 for x in log) >= 10):
+            assert time.monotonic() < deadline + 20.0, "the control loop stalled"
+            control_step()
         fleet.emergency_stop()
     tau = np.array([x[0] for x in log])
     fresh = np.array([x[1] for x in log])
     vx = np.array([x[2] for x in log])
     lpn = np.array([x[3] for x in log])
     lpn1 = np.array([x[4] for x in log])
-    before = (tau > 0.5) & (tau < 0.8)
-    stale = tau > 1.8  # a second into the dropout: braked, hovering
+    before = (np.arange(tau.size) >= cruise) & (tau < tau_drop)  # cruising, before the dropout
+    stale = tau > tau_drop + 1.0  # a second into the dropout: braked, hovering
     # fresh before the dropout, except where the machine held the telemetry back (shared cores)
     assert_stale_only_without_telemetry(tau[before], fresh[before, 0], tau, lpn, cfg.localization_timeout_s)
     assert_stale_only_without_telemetry(tau[before], fresh[before, 1], tau, lpn1, cfg.localization_timeout_s)
