@@ -2,8 +2,8 @@
 
 Each run is hundreds of closed-loop ticks, so a test flies the shortest show that shows its
 behaviour: hop_5 (take off, hold a bar, land; 10.5 s) where the drones only need to be in the air,
-short_5 (a ring; 18.5 s) where they must be moving along their trajectories (resume, deadline
-misses). The undisturbed hop_5 flight is flown once (``flown_hop``)."""
+short_5 (a ring; 18.5 s) where they must be moving along their trajectories (resume). The
+undisturbed hop_5 flight is flown once (``flown_hop``)."""
 
 import numpy as np
 import pytest
@@ -67,13 +67,13 @@ def test_land_all_lands_in_place_through_the_controllers(hop_show):
     assert np.all(rec.recs[-1].mode == LANDED)
 
 
-def test_quit_lands_everyone_then_ends_before_the_show_end(short_show):
+def test_quit_lands_everyone_then_ends_before_the_show_end(hop_show):
     rec = Recorder()
-    s = make_session(short_show, keys=[(6.0, "q")], on_tick=rec)
+    s = make_session(hop_show, keys=[(5.0, "q")], on_tick=rec)  # in the hold bar, at 1.2 m
     res = s.run()
     assert res.quit and res.ok
     last = rec.recs[-1]
-    assert last.t_s < short_show.end_s
+    assert last.t_s < hop_show.end_s
     assert np.all(last.mode == LANDED) and np.all(s.runner.last_state.on_ground)
 
 
@@ -151,18 +151,20 @@ class LateClock:
         return 0.0
 
 
-def test_a_missed_deadline_reuses_the_command_once_then_hovers(short_show):
+def test_a_missed_deadline_reuses_the_command_once_then_hovers(hop_show):
     rec = Recorder()
-    s = make_session(short_show, clock=LateClock(8.0, 8.2, 0.03), on_tick=rec)
+    # late in the middle of the climb (hop_5 takes off from 0.5 s to 4.5 s): the LP's commands
+    # climb, the braking command does not
+    s = make_session(hop_show, clock=LateClock(2.0, 2.2, 0.03), on_tick=rec)
     res = s.run()
     late = [r for r in rec.recs if r.deadline_missed]
     assert len(late) >= 3
     first, second = late[0], late[1]
     misses = [e for e in res.events if e.kind == EventKind.DEADLINE_MISS]
     assert "reused" in misses[0].message and "hovering" in misses[1].message
-    brake = braking_command(second.est_pose, second.est_velocity, short_show.profile)
+    brake = braking_command(second.est_pose, second.est_velocity, hop_show.profile)
     assert np.allclose(second.command, brake)
-    assert not np.allclose(first.command, braking_command(first.est_pose, first.est_velocity, short_show.profile))
+    assert not np.allclose(first.command, braking_command(first.est_pose, first.est_velocity, hop_show.profile))
     assert res.ok
 
 
