@@ -1,8 +1,10 @@
 """Issue 7 item 7: a shortened 5-drone show flown in real time through MAVLink virtual drones.
 
-Real time is the point here (the fleet's links, the vehicles' own clocks), so the flight costs its
-show's length in wall time: the quick command flies hop_5 (take off, hold, land: 10.5 s), the
-full command also short_5 (a ring, 18.5 s: horizontal flight over MAVLink, in attitude mode)."""
+Real time is the point (the fleet's links, the vehicles' own clocks), so the flight costs its show's
+length in wall time. short_5, not hop_5 (10.5 s): with both cores loaded the virtual vehicles'
+telemetry stalls, the LPs hover the drones while their poses are stale, and in hop_5's single hold
+bar they did not reach 1.0 m before the landing (0.51-0.55 m, twice in seven runs); short_5's ring
+gives them the time."""
 
 from __future__ import annotations
 
@@ -10,7 +12,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from showctl.choreo import load_show
@@ -22,13 +23,11 @@ from showctl.records import DroneMode
 from .conftest import free_udp_ports
 from showctl.virtual.server import VirtualDrones, fleet_yaml
 
-FLY = Path(__file__).resolve().parents[1] / "fly"
+SHOW = Path(__file__).resolve().parents[1] / "fly" / "short_5.yaml"
 
 
-@pytest.mark.parametrize("name", ["hop_5", pytest.param("short_5", marks=pytest.mark.slow)])
-def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path, name: str) -> None:
-    show_file = FLY / f"{name}.yaml"
-    show = load_show(show_file)
+def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path) -> None:
+    show = load_show(SHOW)
     port = free_udp_ports(show.n_drones)
     fleet_file = tmp_path / "fleet.yaml"
     fleet_file.write_text(fleet_yaml(show.n_drones, port, names=show.drone_names))
@@ -38,7 +37,7 @@ def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path, name: str) -
     params = {"FS_GCS_ENABLE": 5.0, "BATT_FS_LOW_ACT": 1.0, "BATT_FS_CRT_ACT": 1.0}
     with VirtualDrones(show.n_drones, port, faults="lab", seed=1, homes_m=show.homes_m, initial_yaw_rad=yaw0,
                        params=params, estimator_start_s=0.3) as vd:
-        r = CliRunner().invoke(app, ["fly", str(show_file), "--fleet", str(fleet_file), "--no-dashboard",
+        r = CliRunner().invoke(app, ["fly", str(SHOW), "--fleet", str(fleet_file), "--no-dashboard",
                                      "--countdown", "1", "--log", str(log)])
         armed = [vd.autopilot(i).armed for i in range(show.n_drones)]
     assert "Traceback" not in r.output
@@ -54,7 +53,7 @@ def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path, name: str) -
     last_mode = data.mode[-1]
     assert np.all(np.isin(last_mode, [int(DroneMode.LANDED)])), last_mode
     airborne = data.est_pose[:, :, 2].max(axis=0)
-    assert np.all(airborne > 1.0)  # every drone took off (to 1.2 m in both shows)
+    assert np.all(airborne > 1.0)  # every drone took off and flew the ring
     assert float(np.nanmin(data.nearest_m[data.t_s > 1.0])) >= show.stage.min_separation_m
     # the autopilots' own state, per tick (issue 14 item 3): GUIDED_NOGPS and armed in the show,
     # their estimators vouching, the battery read; disarmed on the ground at the end
