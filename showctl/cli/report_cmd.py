@@ -21,16 +21,24 @@ def report(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --html file (never a log).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the analysis as JSON (for machines) instead of tables.")] = False,
     strict: Annotated[bool, typer.Option("--strict", help="Exit with code 1 when a run's verdict is not clear.")] = False,
+    agents: Annotated[Path | None, typer.Option(
+        "--agents", help="A distributed flight's agents' logs are here (default: the folder the conductor's "
+                         "log names, LOG-agents beside it).", show_default=False)] = None,
+    conductor_only: Annotated[bool, typer.Option(
+        "--conductor-only", help="Read a distributed flight's conductor log alone, without its agents' logs.")] = False,
 ) -> None:
     """Did anyone come close, where did the controller step in, did localization drop, was the
     solver on time? Reads a flight log written by `showctl simulate` or `showctl fly`.
 
     Verdicts: clear, violated, incomplete (a cut, damaged or gapped log: the missing time ranges
     are named), no data. --strict exits 1 unless every verdict is clear; an unreadable file or a
-    refused output exits 2."""
+    refused output exits 2.
+
+    A `fly --distributed` conductor's log is read with its agents' own logs as one flight: each
+    drone's rows from its own log, its landing included when the conductor died first."""
     from rich.console import Console
 
-    from showctl.flightlog import read_log
+    from showctl.flightlog import read_flight
     from showctl.report import analyze, compare
 
     from showctl.outputs import plan_output
@@ -42,7 +50,7 @@ def report(
         # checked before reading: the page may never replace a log (issue 20: `--html x.mcap`
         # replaced the flight log with HTML)
         page = plan_output(html, inputs=logs, overwrite=overwrite) if html is not None else None
-        runs = [analyze(read_log(p)) for p in logs]
+        runs = [analyze(read_flight(p, agents, with_agents=not conductor_only)) for p in logs]
         comparison = compare(runs[0], runs[1]) if len(runs) == 2 else None
         if page is not None:
             from showctl.report.html import render_html

@@ -84,6 +84,9 @@ class FlightLog:
             distinct strings), not data lost.
         n_skipped: malformed tick or event messages that were skipped (0 for showctl's own logs).
         skip_reason: the first of them, for the report.
+        parts: the source logs of a flight merged from several
+            (:func:`showctl.flightlog.merge.merge_flight`: a conductor's and its agents'); empty
+            for one log read alone.
     """
 
     path: Path
@@ -104,6 +107,7 @@ class FlightLog:
     skip_reason: str = ""
     missing_s: list[tuple[float, float]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    parts: list[Any] = field(default_factory=list)
 
     def __getattr__(self, name: str) -> np.ndarray:
         # Per-drone fields as attributes: log.true_pose, log.status, ...

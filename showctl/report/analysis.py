@@ -190,6 +190,83 @@ class ActivityResult:
 
 
 @dataclass(frozen=True)
+class Landing:
+    """How one drone's flight ended.
+
+    Attributes:
+        drone: its index.
+        state: ``landed`` (flew, ended on the ground), ``never flew``, ``in the air`` (the log
+            ends with it flying), ``lost``, ``stopped`` (motors cut), ``released`` (its autopilot
+            took over), ``no data``.
+        t_s: show time of the touch-down (NaN unless landed).
+        xy_m: (x, y) where it came down, ENU m (NaN unless landed).
+        cause: what started its descent: ``end of the show``, or the message of the last event
+            about it (or everyone) before it began (an operator's land, a lost conductor, ...).
+    """
+
+    drone: int
+    state: str
+    t_s: float
+    xy_m: tuple[float, float]
+    cause: str
+
+
+def landings(t_s: np.ndarray, pos: np.ndarray, mode: np.ndarray, events: list[Event], ground_z_m: float,
+             show_end_s: float) -> list[Landing]:
+    """Each drone's end of flight from its modes and positions.
+
+    Args:
+        t_s: (T,) show times, s.
+        pos: (T, N, 3) judged positions, ENU m (NaN where unknown).
+        mode: (T, N) ``DroneMode`` values.
+        events: the run's events (for the cause of each descent).
+        ground_z_m: the stage's ground height, m.
+        show_end_s: the show's last choreographed time, s (a descent from then on is its end).
+    """
+    T, N = mode.shape if mode.ndim == 2 else (0, 0)
+    out: list[Landing] = []
+    nan_xy = (math.nan, math.nan)
+    down_modes = [int(DroneMode.LANDED), int(DroneMode.GROUND)]
+    for i in range(N):
+        z = pos[:, i, 2] - ground_z_m
+        known = np.isfinite(z)
+        if not known.any():
+            out.append(Landing(i, "no data", math.nan, nan_xy, ""))
+            continue
+        last = int(np.flatnonzero(known)[-1])
+        m_last = int(mode[last, i])
+        flew = bool(np.nanmax(z) > 0.3)
+        named = {int(DroneMode.LOST): "lost", int(DroneMode.STOPPED): "stopped", int(DroneMode.RELEASED): "released"}
+        if m_last in named:
+            out.append(Landing(i, named[m_last], math.nan, nan_xy, ""))
+            continue
+        if not (m_last in down_modes and z[last] < 0.3):
+            out.append(Landing(i, "in the air" if flew else "never flew", math.nan, nan_xy, ""))
+            continue
+        if not flew:
+            out.append(Landing(i, "never flew", math.nan, nan_xy, ""))
+            continue
+        # the touch-down: the first tick of the final stretch on the ground in a down mode
+        on = np.isin(mode[: last + 1, i], down_modes) & (z[: last + 1] < 0.3)
+        k = last
+        while k > 0 and on[k - 1]:
+            k -= 1
+        # the descent began at the last tick before the touch-down not in LANDING (or the ground)
+        j = k
+        while j > 0 and int(mode[j - 1, i]) == int(DroneMode.LANDING):
+            j -= 1
+        t_desc = float(t_s[j])
+        cause = "end of the show" if t_desc >= show_end_s - 0.5 else ""
+        if not cause:
+            relevant = [e for e in events if e.t_s <= t_desc + 1e-6 and (not e.drones or i in e.drones)
+                        and (e.kind in (EventKind.OPERATOR, EventKind.LINK_LOST, EventKind.LOCALIZATION_LOST)
+                             or (e.kind == EventKind.INFO and "land" in e.message))]
+            cause = relevant[-1].message if relevant else "a descent before the show's end"
+        out.append(Landing(i, "landed", float(t_s[k]), (float(pos[k, i, 0]), float(pos[k, i, 1])), cause))
+    return out
+
+
+@dataclass(frozen=True)
 class RunAnalysis:
     """Everything the report says about one run."""
 
@@ -232,6 +309,11 @@ class RunAnalysis:
     missing_s: list[tuple[float, float]] = field(default_factory=list)
     """Show-time ranges (after_s, before_s) whose ticks are missing from the log (``-inf`` /
     ``inf`` for a range open at the start / end); empty when the log is whole."""
+    landings: list[Landing] = field(default_factory=list)
+    """How each drone's flight ended (N)."""
+    parts: list[Any] = field(default_factory=list)
+    """The source logs of a flight read from several (a conductor's and its agents':
+    :class:`~showctl.flightlog.merge.LogPart`); empty for one log."""
 
     @property
     def n_drones(self) -> int:
@@ -300,6 +382,9 @@ class RunAnalysis:
                                     "ticks_run": [int(x) for x in self.activity.ticks_run]},
             "lp_status_counts": dict(self.status_counts),
             "fallbacks_per_drone": {n: int(c) for n, c in zip(names, self.fallbacks_per_drone)},
+            "landings": [{"drone": self.name(x.drone), "state": x.state, "t_s": _num(x.t_s),
+                          "xy_m": [_num(v) for v in x.xy_m], "cause": x.cause} for x in self.landings],
+            "logs": [p.to_json_dict() for p in self.parts],
             "events": [e.to_json_dict() for e in self.events],
         }
 
@@ -639,18 +724,28 @@ def analyze(log: FlightLog) -> RunAnalysis:
     if log.truncated or missing:
         last = when(float(t_s[-1])) if t_s.size else "its start"
         gaps = "; ".join(_span(a, b) for a, b in missing[:5]) + (f"; {len(missing) - 5} more" if len(missing) > 5 else "")
-        notes.append(f"the log is truncated or damaged (it ends {last}{'; ticks lost ' + gaps if gaps else ''}; "
-                     f"{log.truncation_reason}); the verdict covers the recorded part only")
+        merged = bool(getattr(log, "parts", None))
+        if merged:  # several logs of one flight: what is missing is said by the merge
+            if verdict != VERDICT_CLEAR:  # else the verdict's reason says it
+                notes.append(f"the flight's record is incomplete: {log.truncation_reason}")
+        else:
+            notes.append(f"the log is truncated or damaged (it ends {last}{'; ticks lost ' + gaps if gaps else ''}; "
+                         f"{log.truncation_reason}); the verdict covers the recorded part only")
         if verdict == VERDICT_CLEAR:
             verdict = VERDICT_INCOMPLETE
-            reasons.append("nothing was violated in what the log holds, but part of the flight is missing"
-                           + (f" ({gaps})" if gaps else f" (after {last})"))
+            if merged and not gaps:
+                reasons.append("nothing was violated in what the logs hold, but the flight's record is incomplete: "
+                               + log.truncation_reason)
+            else:
+                reasons.append("nothing was violated in what the log holds, but part of the flight is missing"
+                               + (f" ({gaps})" if gaps else f" (after {last})"))
     flown, flown_reasons = _flown(log, pos, trk, sep, fen, stage, mode)
     if log.n_skipped:
         notes.append(f"{log.n_skipped} malformed message(s) skipped, first: {log.skip_reason}")
     if log.info.get("show_hash") and log.info["show_hash"] != show.content_hash():
         notes.append("the show attached to the log does not match the hash the writer recorded")
 
+    ends = landings(t_s, pos, mode, events, stage.ground_z_m, show.end_s) if log.n_ticks else []
     g = stage.geofence
     inner = stage.inner_fence
     return RunAnalysis(
@@ -665,7 +760,8 @@ def analyze(log: FlightLog) -> RunAnalysis:
         localized=np.asarray(log.arrays["localized"], dtype=bool),
         fence_box_m=(tuple(g.min_m), tuple(g.max_m)), inner_box_m=(tuple(inner.min_m), tuple(inner.max_m)),
         music_bpm=None if music is None else music.bpm, _music=music, flown=flown, flown_reasons=flown_reasons,
-        missing_s=[(float(a), float(b)) for a, b in missing],
+        missing_s=[(float(a), float(b)) for a, b in missing], landings=ends,
+        parts=list(getattr(log, "parts", []) or []),
     )
 
 
@@ -714,9 +810,9 @@ def _flown(log, pos, trk, sep, fen, stage, mode) -> tuple[bool, list[str]]:
 
 
 __all__ = [
-    "ACTIVE_FLAGS", "ActivityResult", "FenceResult", "Interval", "LocalizationResult", "RunAnalysis",
+    "ACTIVE_FLAGS", "ActivityResult", "FenceResult", "Interval", "Landing", "LocalizationResult", "RunAnalysis",
     "SeparationResult", "SolveTimeResult", "TrackingResult", "VERDICT_CLEAR", "VERDICT_INCOMPLETE", "VERDICT_NO_DATA",
     "VERDICT_VIOLATED", "analyze", "constraint_activity", "deadline_from_config", "fence",
-    "judged_positions", "localization", "min_pairwise_distance", "runs", "separation", "solve_times",
+    "judged_positions", "landings", "localization", "min_pairwise_distance", "runs", "separation", "solve_times",
     "tracking",
 ]

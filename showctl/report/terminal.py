@@ -105,9 +105,45 @@ def drones_table(r: RunAnalysis) -> Table:
     return t
 
 
+MAX_LANDINGS = 20
+
+
+def landings_table(r: RunAnalysis) -> Table | Text:
+    """How each drone's flight ended: the ones that did not land first, then the landings."""
+    ends = r.landings
+    if not ends:
+        return Text("No drone's end of flight is in the log.", style="yellow")
+    order = sorted(ends, key=lambda x: (x.state == "landed", x.t_s if math.isfinite(x.t_s) else 0.0))
+    n_landed = sum(x.state == "landed" for x in ends)
+    t = Table(title=f"Landings ({n_landed} of {len(ends)} landed"
+              + (f"; first {MAX_LANDINGS} shown" if len(ends) > MAX_LANDINGS else "") + ")", header_style="bold")
+    for c in ("drone", "end", "at", "x m", "y m", "why it came down"):
+        t.add_column(c, justify="right" if c in ("x m", "y m") else "left")
+    for x in order[:MAX_LANDINGS]:
+        t.add_row(Text(r.name(x.drone)), x.state, r.when(x.t_s) if math.isfinite(x.t_s) else "—",
+                  _f(x.xy_m[0], 2), _f(x.xy_m[1], 2), Text(x.cause), style=None if x.state == "landed" else "red")
+    return t
+
+
+def parts_table(r: RunAnalysis) -> Table | None:
+    """The logs a flight was read from (a conductor's and its agents'), None for one log."""
+    if not r.parts:
+        return None
+    t = Table(title=f"One flight from {sum(p.status == 'read' for p in r.parts)} logs", header_style="bold")
+    for c in ("log", "role", "from", "to", "state"):
+        t.add_column(c)
+    for p in r.parts:
+        state = ("whole" if p.whole else f"incomplete: {p.reason}") if p.status == "read" else f"{p.status}: {p.reason}"
+        t.add_row(Text(p.path), p.role if p.drone is None else f"agent {p.drone}", r.when(p.start_s),
+                  r.when(p.end_s), Text(state), style=None if p.whole else "yellow")
+    return t
+
+
 def render_run(r: RunAnalysis) -> RenderableType:
     """Everything for one run."""
-    return Group(verdict_panel(r), key_figures_table(r), events_table(r), drones_table(r))
+    parts = parts_table(r)
+    return Group(verdict_panel(r), *([parts] if parts is not None else []), key_figures_table(r),
+                 landings_table(r), events_table(r), drones_table(r))
 
 
 def render_comparison(c: Comparison) -> RenderableType:

@@ -451,8 +451,14 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, verifier,
     n = show.n_drones
     writer = None
     if cfg.log_path is not None:
+        # the agents' logs are named relative to this log's folder: `report` finds them (one flight)
+        try:
+            agent_logs = str(log_dir.resolve().relative_to(cfg.log_path.resolve().parent))
+        except ValueError:
+            agent_logs = str(log_dir.resolve())
         writer = FlightLogWriter(cfg.log_path, show, {"kind": "fly-distributed", "faults": cfg.faults, "seed": cfg.seed,
-                                                     "speedup": cfg.speedup}, background=True)
+                                                     "speedup": cfg.speedup, "rate_hz": cfg.rate_hz,
+                                                     "agent_logs": agent_logs}, background=True)
     events: list[Event] = []
     telemetry = LiveTelemetry(show)
     telemetry.publish(events=events, phase="countdown")

@@ -2,6 +2,7 @@
 the conductor listening on a free loopback port, the agents connected to it), in real time. By
 default over mutual TLS with ephemeral keys for the run; every message signed (tests/security)."""
 
+import json
 import os
 import re
 import shutil
@@ -145,6 +146,18 @@ def test_a_killed_conductor_leaves_each_agents_landing_in_its_own_log(tmp_path):
             t_kill = own.t_s[np.argmax(own.mode[:, 0] == int(DroneMode.LANDING))]
             assert 4.0 < t_kill < 9.0, (name, t_kill)  # the kill, then 3 s of silence (wall, at half speed)
             assert np.nanmax(own.est_pose[:, 0, 2]) > 0.5  # it was flying when the conductor died
+        # the report reads the conductor's log with the agents' logs: one flight, every landing,
+        # and never clear (the conductor's record stops at its death)
+        r = subprocess.run([*SHOWCTL, "report", str(log), "--json"], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        rep = json.loads(r.stdout)
+        assert rep["verdict"] == "incomplete", rep["verdict_reasons"]
+        assert "conductor's record of the flight ends at" in rep["verdict_reasons"][0]
+        assert [p["role"] for p in rep["logs"]] == ["conductor"] + ["agent"] * 5
+        assert not rep["logs"][0]["whole"] and all(p["whole"] for p in rep["logs"][1:])
+        assert [x["state"] for x in rep["landings"]] == ["landed"] * 5, rep["landings"]
+        assert all("conductor silent" in x["cause"] for x in rep["landings"]), rep["landings"]
+        assert rep["log"]["end_s"] > rep["logs"][0]["end_s"] + 3.0  # the agents' logs carry the landings
     finally:
         if p.poll() is None:
             p.kill()
