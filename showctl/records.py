@@ -218,6 +218,9 @@ class EventKind(IntEnum):
     LINK_REGAINED = 11
     DRONE_LANDED = 12
     INFO = 13
+    SECURITY = 14
+    """Messages rejected (forged, replayed, from the future, malformed): ``data["security"]``
+    holds the key, the reason and the counts (new, total)."""
 
 
 @dataclass(frozen=True)

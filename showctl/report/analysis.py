@@ -42,7 +42,7 @@ ACTIVE_FLAGS: tuple[Active, ...] = (Active.PEER, Active.FENCE, Active.TILT, Acti
 SAFETY_EVENT_KINDS = frozenset({
     EventKind.SEPARATION_VIOLATION, EventKind.D_SAFE_VIOLATION, EventKind.FENCE_VIOLATION,
     EventKind.INNER_FENCE_VIOLATION, EventKind.LOCALIZATION_LOST, EventKind.FALLBACK,
-    EventKind.DEADLINE_MISS, EventKind.LINK_LOST, EventKind.OPERATOR,
+    EventKind.DEADLINE_MISS, EventKind.LINK_LOST, EventKind.OPERATOR, EventKind.SECURITY,
 })
 """Event kinds listed in the report's safety table."""
 

@@ -425,7 +425,7 @@ def _run(show, cfg: AgentConfig, me: int, full_hash: str, prefix: str, session, 
             s.runner._event(rec.t_s, EventKind.INFO, (0,), f"{name}: conductor silent {silent:.1f} s: landing in place")
             s.submit(OperatorAction("quit"))
         for a in log_alarms():
-            s.runner._event(rec.t_s, EventKind.INFO, (0,), a.message(name),
+            s.runner._event(rec.t_s, EventKind.SECURITY, (0,), a.message(name),
                             security={"key": a.key_expr, "reason": a.reason, "new": a.new, "total": a.total})
         st = s.runner.last_state
         row = rec.to_json_dict()

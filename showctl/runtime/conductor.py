@@ -434,9 +434,8 @@ def _run(show, cfg: ConductorConfig, console, keyring, agent_key_dirs, endpoint:
 
 
 def security_events(t_s: float, alarms, who: str = "the conductor") -> list[Event]:
-    """SECURITY events (kind INFO: records.EventKind has no security kind yet) for rejected
-    messages, with the key, the reason and the counts in ``data``."""
-    return [Event(t_s, EventKind.INFO, (), a.message(who),
+    """SECURITY events for rejected messages, with the key, the reason and the counts in ``data``."""
+    return [Event(t_s, EventKind.SECURITY, (), a.message(who),
                   data={"security": {"key": a.key_expr, "reason": a.reason, "new": a.new, "total": a.total}})
             for a in alarms]
 

@@ -100,7 +100,8 @@ def test_the_show_is_flown_under_attack_and_every_attack_is_counted(tmp_path, ho
     assert "agents rejected 0" not in out and "rejected 0;" not in out  # the conductor's (forged done) too
     assert np.all(flown.mode[-1] == int(DroneMode.LANDED))
     assert not np.any(flown.mode == int(DroneMode.STOPPED))  # no forged stop cut a motor
-    alarms = [e for e in flown.events if "SECURITY" in e.message]
+    alarms = [e for e in flown.events if e.kind.name == "SECURITY"]
+    assert alarms and all("SECURITY" in e.message and e.data["security"]["total"] >= 1 for e in alarms)
     assert any("conductor/control" in e.message for e in alarms)  # raised by the agents
     assert any("/telemetry" in e.message and "by the conductor" in e.message for e in alarms)
     # ben stayed visible where he flew: no peer avoided the phantom at (9, 9, 3)
