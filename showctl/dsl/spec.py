@@ -12,6 +12,7 @@ from showctl.dsl.formations import FormationSpec
 from showctl.dsl.moves import DroneRef, Step
 from showctl.dsl.timing import TimingError
 from showctl.dsl.yaml_source import SourceMap
+from showctl.names import CueName, DroneNames, FormationName, GroupName, ShowName
 from showctl.stage import Geofence, Music, Stage
 
 MAX_DRONES = 2_000
@@ -126,7 +127,7 @@ class FleetSpec(Strict):
     overrides: dict[str, float | int | bool | str] = Field(default_factory=dict)
     """Profile fields replaced for this show, e.g. ``{max_horizontal_speed_mps: 3.0}``."""
     count: int | None = Field(default=None, ge=1, le=MAX_DRONES)
-    names: list[str] | None = Field(default=None, min_length=1, max_length=MAX_DRONES)
+    names: DroneNames | None = Field(default=None, min_length=1, max_length=MAX_DRONES)
     home: FormationSpec | list[Vec3] | None = None
     """Ground positions: a formation or a list (z must be the stage's ground). Default: a grid
     spaced 2 m (or 1.5·d_safe if larger)."""
@@ -140,10 +141,6 @@ class FleetSpec(Strict):
         if self.names is not None:
             if self.count is not None and self.count != len(self.names):
                 raise ValueError(f"count {self.count} differs from the {len(self.names)} names")
-            if len(set(self.names)) != len(self.names):
-                raise ValueError("drone names must be unique")
-            if any(not n.strip() for n in self.names):
-                raise ValueError("drone names must not be empty")
         if isinstance(self.home, list) and len(self.home) != self.n_drones:
             raise ValueError(f"{len(self.home)} homes listed for {self.n_drones} drones")
         return self
@@ -166,17 +163,17 @@ class ShowSpec(Strict):
     The sequence starts at ``start`` (default: the first beat, ``music.offset``, or 0 s).
     """
 
-    show: str = Field(min_length=1, max_length=200)
+    show: ShowName = Field(min_length=1, max_length=200)
     """The show's name."""
     description: str = Field(default="", max_length=10_000)
     music: MusicSpec | None = None
     stage: StageSpec
     fleet: FleetSpec
-    groups: dict[str, list[DroneRef] | GroupRange] = Field(default_factory=dict)
+    groups: dict[GroupName, list[DroneRef] | GroupRange] = Field(default_factory=dict)
     """Named subsets of drones: a list of names or 0-based indices, or ``{start, stop, step}``
     over indices (``{start: 0, step: 2}`` = every other drone); ``all`` is predefined."""
-    formations: dict[str, FormationSpec] = Field(default_factory=dict)
-    cues: dict[str, TimePointValue] = Field(default_factory=dict)
+    formations: dict[FormationName, FormationSpec] = Field(default_factory=dict)
+    cues: dict[CueName, TimePointValue] = Field(default_factory=dict)
     """Named time points that ``at:`` may refer to."""
     start: TimePointValue | None = None
     sequence: list[Step] = Field(min_length=1, max_length=10_000)
