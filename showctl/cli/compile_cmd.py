@@ -46,16 +46,21 @@ def _plan_export(kind: str, target: Optional[Path], show_path: Path, inputs: lis
                        overwrite=overwrite, kind="dir")
 
 
-def _export(show, kind: str, plan) -> list[Path]:  # type: ignore[no-untyped-def]
-    """Write the export planned by :func:`_plan_export`; the files written."""
+def _export(show, kind: str, plan, options: dict) -> tuple[list[Path], dict]:  # type: ignore[no-untyped-def]
+    """Write the export planned by :func:`_plan_export`; the files written and the export's figures."""
     if kind == "skyc":
+        from showctl.formats.origin import STAGE_FRAME, resolve_time_origin
         from showctl.formats.skyc import skyc_bytes
 
-        return [plan.write(skyc_bytes(show))]
-    from showctl.formats.crazyswarm import write_crazyswarm
+        origin = resolve_time_origin(show, options.get("time_origin"))
+        figures = {"format": "skyc", "time_origin": origin.describe(), "frame": STAGE_FRAME,
+                   "segment_times": "whole milliseconds"}
+        return [plan.write(skyc_bytes(show, time_origin=origin))], figures
+    from showctl.formats.crazyswarm import crazyswarm_export, write_crazyswarm
 
+    export = crazyswarm_export(show, **options)
     with plan.staging() as tmp:
-        return plan.publish_dir(write_crazyswarm(show, tmp))
+        return plan.publish_dir(write_crazyswarm(show, tmp, export=export)), export.summary()
 
 
 @app.command("compile")
@@ -68,11 +73,21 @@ def compile_(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace --out / --export-out files that exist "
                                    "(never the show itself)"),
     profile: Optional[str] = typer.Option(None, "--profile", help="Platform profile name or YAML path"),
+    time_origin: Optional[str] = typer.Option(None, "--time-origin", help="The export's t = 0: music (the music's "
+                                              "start, default), start (the first move) or a show time in seconds"),
+    max_pieces: int = typer.Option(31, "--max-pieces", min=1, max=1_000_000, help="crazyswarm: pieces per drone "
+                                   "(the Crazyflie's trajectory memory holds 31; more for other firmware)"),
+    refit_tolerance: float = typer.Option(0.02, "--refit-tolerance", min=1e-4, max=1.0, help="crazyswarm: position "
+                                          "tolerance (m) when a drone's pieces are refitted to fit --max-pieces"),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON"),
 ) -> None:
     """Compile a show and print its summary (drones, duration, peak speed, acceleration, tilt).
 
-    Outputs never replace an input; a named output that exists is refused without --overwrite.
+    Exports state their time origin and frame (.skyc: meta.showctl; crazyswarm: the sidecar
+    showctl-export.json beside the CSVs). A Crazyswarm export fits --max-pieces per drone: when the
+    compiled pieces do not, it is refitted within --refit-tolerance and the refitted show is
+    validated again. Outputs never replace an input; a named output that exists is refused
+    without --overwrite.
     """
     from showctl.choreo import load_show
     from showctl.choreo.metrics import show_metrics
@@ -91,11 +106,16 @@ def compile_(
         compiled = load_show(show, profile=profile)
         metrics = show_metrics(compiled)
         written: list[Path] = []
+        figures: dict | None = None
         if out_plan is not None:
             written.append(out_plan.write(compiled.to_bytes()))
         if export_plan is not None:
+            options = {"time_origin": time_origin}
+            if export == "crazyswarm":
+                options.update(max_pieces=max_pieces, tolerance_m=refit_tolerance)
             try:
-                written.extend(_export(compiled, export, export_plan))
+                files, figures = _export(compiled, export, export_plan, options)
+                written.extend(files)
             except ModuleNotFoundError as exc:
                 raise ShowctlError(f"the {export} exporter is not available ({exc.name})",
                                    hint="install showctl completely (showctl.formats)") from None
@@ -105,10 +125,27 @@ def compile_(
         raise fail(ShowctlError(f"cannot write output: {exc}")) from None
     if as_json:
         data = {"name": compiled.name, **metrics.to_dict(), "warnings": list(compiled.warnings),
-                "written": [str(p) for p in written]}
+                "written": [str(p) for p in written], "export": figures}
         typer.echo(json.dumps(data, indent=2))
         return
     render_summary(compiled, metrics, written)
+    if figures is not None:
+        Console().print(export_line(figures), highlight=False)
+
+
+def export_line(figures: dict) -> str:
+    """One line saying what an export promises: time origin, frame, and for a refit its figures."""
+    origin = figures["time_origin"]["description"]
+    line = f"{figures['format']}: {origin}; stage frame (x audience-right, y upstage, z up)"
+    if figures["format"] == "crazyswarm":
+        pieces = f"{figures['pieces_min']}–{figures['pieces_max']} pieces per drone (limit {figures['max_pieces']})"
+        if figures["refitted"]:
+            line += (f"; refitted: {pieces}, max error {figures['max_position_error_m'] * 100:.2f} cm "
+                     f"(tolerance {figures['tolerance_m'] * 100:g} cm), yaw {math.degrees(figures['max_yaw_error_rad']):.2f}°; "
+                     f"refitted show validated {figures.get('refit_clearance', 'not')}")
+        else:
+            line += f"; compiled pieces copied exactly: {pieces}"
+    return line
 
 
 def render_summary(show, m, written: list[Path], console: Console | None = None) -> None:  # type: ignore[no-untyped-def]

@@ -160,3 +160,67 @@ def cubic_segments(
     # (continuity to 1e-9) is resolved in favour of the starting piece.
     controls = hermite_controls(p0, v0, p1, v1, hh)
     return times, knots, controls
+
+
+GRID_S = 1e-3
+"""Segment boundaries of a ``.skyc`` lie on the whole-millisecond grid."""
+MAX_SEGMENT_S = 60.0
+"""Longest segment written: Skybrush's upload format counts a segment's duration in milliseconds
+in 16 bits (65.535 s)."""
+
+
+def _eval_side(trajectory: Trajectory, t_s: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity (T, 3) at times t, at a break from the piece after it (``right``) or
+    before it (``left``); held (zero velocity) outside the curve's span."""
+    b = trajectory.breaks_s
+    near = np.clip(np.searchsorted(b, t_s), 1, b.size - 1)
+    near = np.where(np.abs(b[near - 1] - t_s) < np.abs(b[near] - t_s), near - 1, near)
+    t_s = np.where(np.abs(b[near] - t_s) < 1e-9, b[near], t_s)  # a knot on a break (to rounding) is that break
+    k = np.clip(np.searchsorted(b, t_s, side=side) - 1, 0, trajectory.n_pieces - 1)
+    tau = np.clip(t_s - b[k], 0.0, b[k + 1] - b[k])
+    c = trajectory.coeffs[k][:, :, :3]
+    p = _poly_eval(c, tau[:, None])[:, 0]
+    v = _poly_eval(derivative_coeffs(c, 1), tau[:, None])[:, 0]
+    v[(t_s < b[0]) | (t_s > b[-1])] = 0.0
+    return p, v
+
+
+def cubic_segments_ms(
+    trajectory: Trajectory, tolerance_m: float = 2.5e-4
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """As :func:`cubic_segments`, with every knot on the whole-millisecond grid.
+
+    Skybrush converts a ``.skyc`` for upload into segments whose durations are whole
+    milliseconds; knots off that grid make the show drift by the rounding of every segment. Here
+    the knots of :func:`cubic_segments` are rounded to the nearest millisecond, the end positions
+    and velocities taken from the curve there, and any segment that then misses the tolerance at
+    its checked points is split at a millisecond near its middle (again, until it fits or is 2 ms
+    long). A knot rounded before the curve's start (after its end) lies on its hold.
+
+    Returns:
+        times_s (M+1,) whole milliseconds, knot points (M+1, 3) and inner control points (M, 2, 3).
+    """
+    times, _, _ = cubic_segments(trajectory, tolerance_m)
+    ms = np.unique(np.round(times / GRID_S).astype(np.int64))
+    if ms.size < 2:
+        ms = np.array([ms[0], ms[0] + 1])
+    max_ms = int(round(MAX_SEGMENT_S / GRID_S))
+    s_check = np.linspace(0.0, 1.0, 9)[1:-1]
+    while True:
+        long_ = np.diff(ms) > max_ms
+        if long_.any():
+            ms = np.unique(np.concatenate([ms, (ms[:-1][long_] + ms[1:][long_]) // 2]))
+            continue
+        t = ms * GRID_S
+        h = np.diff(t)
+        # A segment starts on the piece after its knot and ends on the piece before its end knot,
+        # so a velocity jump of an imported curve stays at its joint.
+        p0, v0 = _eval_side(trajectory, t[:-1], "right")
+        p1, v1 = _eval_side(trajectory, t[1:], "left")
+        approx = _hermite_eval(p0, v0, p1, v1, h, s_check)  # (M, S, 3)
+        exact = trajectory.evaluate((t[:-1, None] + h[:, None] * s_check[None, :]).ravel())[:, :3]
+        err = np.linalg.norm(approx - exact.reshape(approx.shape), axis=-1).max(axis=1)
+        bad = (err > tolerance_m) & (np.diff(ms) >= 2)
+        if not bad.any():
+            return t, np.concatenate([p0, p1[-1:]]), hermite_controls(p0, v0, p1, v1, h)
+        ms = np.unique(np.concatenate([ms, (ms[:-1][bad] + ms[1:][bad]) // 2]))

@@ -5,11 +5,18 @@ sub-documents may be linked with ``{"$ref": "./drones/drone_01/trajectory.json#"
 is ``{version: 1, points: [[t, [x, y, z], [control points]], ...], takeoffTime}``: point k's
 control points shape the segment that *ends* at point k (none: straight line, one: quadratic,
 two: cubic Bézier); times are relative to ``takeoffTime``; before its first point and after its
-last a drone holds still. Coordinates are Skybrush's local NWU frame (x north, y west, z up);
-showctl converts with :mod:`showctl.frames` (ENU (x, y, z) → NWU (y, −x, z)).
+last a drone holds still.
+
+Frames: an indoor show (``environment.type: indoor``) is in the stage frame, which Skybrush
+uploads unchanged, and showctl reads and writes it unchanged (x audience-right, y upstage, z up:
+the frame of the Crazyswarm export too). An outdoor show is in Skybrush's local NWU frame (x north,
+y west, z up), converted with :mod:`showctl.frames` (NWU (x, y, z) → ENU (−y, x, z)). showctl's own
+exports say which in ``meta.showctl.frame``, and their time origin in ``meta.showctl.time_origin``.
 
 Export resamples every drone's curve (degree ≤ 7) into cubic Hermite segments that match
-position and velocity at every knot and stay within ``tolerance_m`` of it. Import keeps the
+position and velocity at every knot, stay within ``tolerance_m`` of it, and begin and end on the
+whole-millisecond grid of the export's clock (t = 0 the music's start by default), so Skybrush's
+conversion into its upload format, which counts milliseconds, loses no time. Import keeps the
 file's own curves exactly (Bézier → power-basis pieces); they are continuous in position only.
 
 Reading never extracts anything: the archive is read into memory with size limits, and ``$ref``
@@ -33,9 +40,10 @@ from pydantic import ValidationError
 
 from showctl.compiled import CompiledShow, SourceRef
 from showctl.errors import ShapeError, ShowError
-from showctl.formats.bezier import bezier_to_power, cubic_segments
+from showctl.formats.bezier import GRID_S, bezier_to_power, cubic_segments_ms
+from showctl.formats.origin import STAGE_FRAME, TimeOrigin, resolve_time_origin
 from showctl.formats.pieces import refine_breaks, velocity_jumps
-from showctl.frames import enu_to_nwu, nwu_to_enu
+from showctl.frames import nwu_to_enu
 from showctl.platform import PlatformProfile, load_profile
 from showctl.stage import Geofence, Stage
 from showctl.trajectory import Trajectory, TrajectorySet
@@ -79,36 +87,34 @@ def _round(a: np.ndarray) -> list:
     return np.round(np.asarray(a, dtype=float), POSITION_DECIMALS).tolist()
 
 
-def _trajectory_json(traj: Trajectory, tolerance_m: float) -> dict[str, Any]:
-    times, knots, controls = cubic_segments(traj, tolerance_m)
-    knots_nwu = enu_to_nwu(knots)
-    controls_nwu = enu_to_nwu(controls)
-    takeoff = round(float(times[0]), POSITION_DECIMALS)
-    rel = np.round(times - takeoff, POSITION_DECIMALS)
-    if np.any(np.diff(rel) <= 0):  # pieces shorter than the rounding: keep full precision
-        rel = times - takeoff
+def _trajectory_json(traj: Trajectory, tolerance_m: float, origin_s: float) -> dict[str, Any]:
+    times, knots, controls = cubic_segments_ms(traj, tolerance_m)
+    # Whole milliseconds, counted from the export's origin (Skybrush's show clock).
+    ms = np.round((times - origin_s) / GRID_S).astype(np.int64)
+    takeoff_ms = int(ms[0])
+    rel = [(int(m) - takeoff_ms) / 1000 for m in ms]
     # A segment that is a straight line at constant speed needs no control points.
-    p0, p1 = knots_nwu[:-1], knots_nwu[1:]
+    p0, p1 = knots[:-1], knots[1:]
     straight = (
-        np.linalg.norm(controls_nwu[:, 0] - (2 * p0 + p1) / 3, axis=1) < 1e-9
-    ) & (np.linalg.norm(controls_nwu[:, 1] - (p0 + 2 * p1) / 3, axis=1) < 1e-9)
-    k_list = _round(knots_nwu)
-    c_list = _round(controls_nwu)
-    points: list[list[Any]] = [[float(rel[0]), k_list[0], []]]
+        np.linalg.norm(controls[:, 0] - (2 * p0 + p1) / 3, axis=1) < 1e-9
+    ) & (np.linalg.norm(controls[:, 1] - (p0 + 2 * p1) / 3, axis=1) < 1e-9)
+    k_list = _round(knots)
+    c_list = _round(controls)
+    points: list[list[Any]] = [[rel[0], k_list[0], []]]
     for m in range(len(c_list)):
-        points.append([float(rel[m + 1]), k_list[m + 1], [] if straight[m] else c_list[m]])
+        points.append([rel[m + 1], k_list[m + 1], [] if straight[m] else c_list[m]])
     return {
         "version": 1,
         "points": points,
-        "takeoffTime": takeoff,
-        "landingTime": round(float(times[-1]), POSITION_DECIMALS),
+        "takeoffTime": takeoff_ms / 1000,
+        "landingTime": int(ms[-1]) / 1000,
     }
 
 
 def _geofence_json(stage: Stage) -> dict[str, Any]:
     lo, hi = stage.geofence.min_m, stage.geofence.max_m
     corners_enu = np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0]])
-    corners = enu_to_nwu(corners_enu)
+    corners = corners_enu.copy()  # the stage frame, unchanged (indoor)
     corners[:, 2] = 0.0  # Skybrush polygons are horizontal; heights go in the altitude limits
     return {
         "version": 1,
@@ -118,9 +124,15 @@ def _geofence_json(stage: Stage) -> dict[str, Any]:
     }
 
 
-def skyc_document(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) -> dict[str, Any]:
-    """The ``show.json`` document for a show (all trajectories inline, NWU coordinates)."""
-    homes_nwu = enu_to_nwu(np.asarray(show.homes_m, dtype=float).reshape(-1, 3))
+def skyc_document(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M,
+                  time_origin: str | float | TimeOrigin | None = None) -> dict[str, Any]:
+    """The ``show.json`` document for a show (all trajectories inline, stage-frame coordinates).
+
+    ``meta.showctl`` states the time origin (t = 0 is the music's start unless ``time_origin``
+    says otherwise) and the frame (the stage frame unchanged, as Skybrush uploads an indoor show).
+    """
+    origin = time_origin if isinstance(time_origin, TimeOrigin) else resolve_time_origin(show, time_origin)
+    homes = np.asarray(show.homes_m, dtype=float).reshape(-1, 3)
     drones = []
     for i, (name, traj) in enumerate(zip(show.drone_names, show.trajectories.trajectories)):
         drones.append(
@@ -128,8 +140,8 @@ def skyc_document(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) 
                 "type": "generic",
                 "settings": {
                     "name": name,
-                    "home": _round(homes_nwu[i]),
-                    "trajectory": _trajectory_json(traj, tolerance_m),
+                    "home": _round(homes[i]),
+                    "trajectory": _trajectory_json(traj, tolerance_m, origin.show_time_s),
                 },
             }
         )
@@ -137,7 +149,8 @@ def skyc_document(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) 
     stage = show.stage
     return {
         "version": 1,
-        "meta": {"title": show.name},
+        "meta": {"title": show.name, "showctl": {"version": 1, "time_origin": origin.describe(), "frame": STAGE_FRAME,
+                                                 "segment_times": "whole milliseconds"}},
         "environment": {"type": "indoor"},
         "settings": {
             "geofence": _geofence_json(stage),
@@ -154,9 +167,10 @@ def skyc_document(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) 
     }
 
 
-def skyc_bytes(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) -> bytes:
+def skyc_bytes(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M,
+               time_origin: str | float | TimeOrigin | None = None) -> bytes:
     """The bytes of a ``.skyc`` file for a show (a ZIP holding ``show.json``; see :func:`write_skyc`)."""
-    data = json.dumps(skyc_document(show, tolerance_m), separators=(",", ":"), allow_nan=False)
+    data = json.dumps(skyc_document(show, tolerance_m, time_origin), separators=(",", ":"), allow_nan=False)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         info = zipfile.ZipInfo("show.json", date_time=(2020, 1, 1, 0, 0, 0))
@@ -167,12 +181,13 @@ def skyc_bytes(show: CompiledShow, tolerance_m: float = DEFAULT_TOLERANCE_M) -> 
 
 
 def write_skyc(show: CompiledShow, path: str | Path, tolerance_m: float = DEFAULT_TOLERANCE_M, *,
-               overwrite: bool = True) -> Path:
+               overwrite: bool = True, time_origin: str | float | TimeOrigin | None = None) -> Path:
     """Write a show as a Skybrush ``.skyc`` file.
 
-    Positions are converted ENU → NWU; each curve becomes cubic Bézier segments within
-    ``tolerance_m`` of it (exact for pieces of degree ≤ 3). Yaw is not written (see
-    docs/frames.md). The file is written to a temporary name beside it and moved into place
+    Positions are the stage frame unchanged (an indoor show: Skybrush uploads it unchanged); each
+    curve becomes cubic Bézier segments within ``tolerance_m`` of it, their boundaries on the
+    whole-millisecond grid of the export's clock (t = 0 the music's start unless ``time_origin``
+    says otherwise). Yaw is not written (see docs/frames.md). The file is written to a temporary name beside it and moved into place
     (:func:`showctl.outputs.write_atomic`), so a reader never sees half a file; it gets the mode
     the umask gives (``0o666 & ~umask``).
 
@@ -189,7 +204,7 @@ def write_skyc(show: CompiledShow, path: str | Path, tolerance_m: float = DEFAUL
     from showctl.outputs import OutputError, write_atomic
 
     path = Path(path)
-    data = skyc_bytes(show, tolerance_m)
+    data = skyc_bytes(show, tolerance_m, time_origin)
     try:
         return write_atomic(path, data, replace=overwrite)
     except OutputError as exc:
@@ -376,7 +391,7 @@ def _parse_trajectory(
 
 
 def _parse_yaw(
-    node: Any, where: str, arc: _Archive, warnings: list[str], name: str
+    node: Any, where: str, arc: _Archive, warnings: list[str], name: str, yaw_offset_rad: float = np.pi / 2
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """yawControl → (times_s, yaw_enu_rad) of a piecewise-linear yaw, or None."""
     node = _dict(node, where, arc)
@@ -402,8 +417,9 @@ def _parse_yaw(
     if np.any(np.diff(t_arr) <= 0):
         raise arc.error(f"{where}: yaw setpoint times must increase")
     offset = _opt_num(node, "autoYawOffset", where, arc) or 0.0
-    # Assumed: Skybrush yaw in degrees, counter-clockwise about z up in its NWU frame.
-    yaw_enu = np.radians(np.asarray(y) + offset) + np.pi / 2
+    # Assumed: Skybrush yaw in degrees, counter-clockwise about z up in the file's frame (NWU
+    # outdoors: +90° to ENU; the stage frame indoors: unchanged).
+    yaw_enu = np.radians(np.asarray(y) + offset) + yaw_offset_rad
     return t_arr, yaw_enu
 
 
@@ -424,7 +440,7 @@ def _with_yaw(breaks: np.ndarray, coeffs_enu: np.ndarray, yaw: tuple[np.ndarray,
     return Trajectory(b, c, s)
 
 
-def _polygon_box(geo: dict, arc: _Archive, warnings: list[str]) -> tuple[np.ndarray, np.ndarray] | None:
+def _polygon_box(geo: dict, arc: _Archive, warnings: list[str], to_enu: Any = nwu_to_enu) -> tuple[np.ndarray, np.ndarray] | None:
     """Horizontal (x, y) ENU bounding box of the inclusion polygons, or None."""
     if geo.get("version", 1) != 1:
         raise arc.error(f"settings.geofence: version {geo.get('version')!r} is not supported")
@@ -445,7 +461,7 @@ def _polygon_box(geo: dict, arc: _Archive, warnings: list[str]) -> tuple[np.ndar
         if not poly.get("isInclusion", False):
             warnings.append("the geofence's exclusion polygons are not supported and were ignored")
             continue
-        enu = nwu_to_enu(np.column_stack([np.asarray(xy), np.zeros(len(xy))]))[:, :2]
+        enu = to_enu(np.column_stack([np.asarray(xy), np.zeros(len(xy))]))[:, :2]
         ux = np.unique(np.round(enu[:, 0], 6))
         uy = np.unique(np.round(enu[:, 1], 6))
         if ux.size > 2 or uy.size > 2:
@@ -497,6 +513,25 @@ def read_skyc(
         raise arc.error(f"cannot load show: {type(exc).__name__}") from None
 
 
+def _identity(v: Any) -> np.ndarray:
+    return np.array(v, dtype=float)
+
+
+def _is_stage_frame(doc: dict) -> bool:
+    """Whether the file's coordinates are the stage frame (read unchanged) rather than NWU.
+
+    ``meta.showctl.frame`` (showctl's own exports) decides; else ``environment.type: indoor``
+    (Skybrush uploads an indoor show unchanged); else, outdoors, Skybrush's local NWU frame.
+    """
+    meta = doc.get("meta")
+    own = meta.get("showctl") if isinstance(meta, dict) else None
+    frame = own.get("frame") if isinstance(own, dict) else None
+    if isinstance(frame, dict) and isinstance(frame.get("name"), str):
+        return frame["name"] == "stage"
+    env = doc.get("environment")
+    return isinstance(env, dict) and env.get("type") == "indoor"
+
+
 def _build_show(arc: _Archive, path: Path, profile: PlatformProfile | None, fence_pad_m: float) -> CompiledShow:
     doc = _dict(arc.read_json("show.json"), "show.json", arc)
     if doc.get("version") != 1:
@@ -514,6 +549,8 @@ def _build_show(arc: _Archive, path: Path, profile: PlatformProfile | None, fenc
         validation = _dict(validation, "settings.validation", arc)
 
     warnings: list[str] = []
+    indoor = _is_stage_frame(doc)
+    to_enu = _identity if indoor else nwu_to_enu
     width = max(2, len(str(len(drones))))
     names: list[str] = []
     homes: list[np.ndarray] = []
@@ -533,20 +570,20 @@ def _build_show(arc: _Archive, path: Path, profile: PlatformProfile | None, fenc
             raise arc.error(f"{where}.settings has no trajectory")
         t_node = arc.resolve(st["trajectory"], "show.json", f"{where}.settings.trajectory")
         breaks, coeffs_nwu, hull_nwu = _parse_trajectory(t_node, f"{where}.settings.trajectory", arc)
-        coeffs_enu = nwu_to_enu(coeffs_nwu)
+        coeffs_enu = to_enu(coeffs_nwu)
         yaw = None
         if st.get("yawControl") is not None:
             y_node = arc.resolve(st["yawControl"], "show.json", f"{where}.settings.yawControl")
-            yaw = _parse_yaw(y_node, f"{where}.settings.yawControl", arc, warnings, name)
+            yaw = _parse_yaw(y_node, f"{where}.settings.yawControl", arc, warnings, name, 0.0 if indoor else np.pi / 2)
         traj = _with_yaw(breaks, coeffs_enu, yaw)
         trajs.append(Trajectory(traj.breaks_s, traj.coeffs, np.full(traj.n_pieces, i)))
         if st.get("home") is not None:
-            home = nwu_to_enu(np.asarray(_vec3(st["home"], f"{where}.settings.home", arc)))
+            home = to_enu(np.asarray(_vec3(st["home"], f"{where}.settings.home", arc)))
         else:
-            home = nwu_to_enu(coeffs_nwu[0, 0])
+            home = to_enu(coeffs_nwu[0, 0])
             missing_home.append(name)
         homes.append(home)
-        hulls.append(nwu_to_enu(hull_nwu))
+        hulls.append(to_enu(hull_nwu))
         names.append(name)
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -559,7 +596,8 @@ def _build_show(arc: _Archive, path: Path, profile: PlatformProfile | None, fenc
                         "the first trajectory point on the ground is used")
     any_yaw = any(np.any(t.coeffs[:, :, 3] != 0) for t in trajs)
     if any_yaw:
-        warnings.append("yaw read from Skybrush yawControl assuming degrees counter-clockwise in NWU")
+        warnings.append("yaw read from Skybrush yawControl assuming degrees counter-clockwise in "
+                        + ("the stage frame" if indoor else "NWU"))
 
     # --- geofence ---------------------------------------------------------------------------
     pts = np.concatenate(hulls + [homes_m])
@@ -568,7 +606,7 @@ def _build_show(arc: _Archive, path: Path, profile: PlatformProfile | None, fenc
     box = None
     if geo:
         geo = _dict(arc.resolve(geo, "show.json", "settings.geofence"), "settings.geofence", arc)
-        box = _polygon_box(geo, arc, warnings)
+        box = _polygon_box(geo, arc, warnings, to_enu)
     if box is not None:
         lo[:2], hi[:2] = box
         zmin = _opt_num(geo, "minAltitude", "settings.geofence", arc)
@@ -595,7 +633,10 @@ def _build_show(arc: _Archive, path: Path, profile: PlatformProfile | None, fenc
     meta = doc.get("meta") if isinstance(doc.get("meta"), dict) else {}
     title = meta.get("title")
     name = title if isinstance(title, str) and title.strip() else path.stem
-    metadata: dict[str, Any] = {"skyc_file": path.name}
+    metadata: dict[str, Any] = {"skyc_file": path.name, "skyc_frame": "stage" if indoor else "nwu"}
+    own = meta.get("showctl") if isinstance(meta, dict) else None
+    if isinstance(own, dict) and isinstance(own.get("time_origin"), dict):
+        metadata["skyc_time_origin"] = json.loads(json.dumps(own["time_origin"]))
     if validation is not None:
         metadata["skyc_validation"] = json.loads(json.dumps(validation))
     return CompiledShow(

@@ -112,3 +112,15 @@ def make_show(n: int = 3) -> CompiledShow:
 @pytest.fixture(scope="session")
 def circle_show() -> CompiledShow:
     return make_show()
+
+
+SHOWS = Path(__file__).resolve().parents[2] / "shows"
+SAMPLE_SHOWS = sorted(SHOWS.glob("*.yaml"))
+
+
+@pytest.fixture(scope="session")
+def intro_5() -> CompiledShow:
+    """shows/intro_5.yaml compiled (71 quintic pieces a drone, music offset 0.5 s)."""
+    from showctl.choreo import load_show
+
+    return load_show(SHOWS / "intro_5.yaml")

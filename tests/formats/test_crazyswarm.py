@@ -47,19 +47,19 @@ def test_real_figure8_reexports_byte_for_byte(tmp_path):
     traj = read_crazyswarm(CSV_REFERENCE)
     original = CSV_REFERENCE.read_text()
     assert format_crazyswarm_csv(*crazyswarm_pieces(traj), float_format="%f") == original
-    (path,) = write_crazyswarm(_single_show(traj), tmp_path, float_format="%f")
+    path, _sidecar = write_crazyswarm(_single_show(traj), tmp_path, float_format="%f")
     assert path.read_bytes() == CSV_REFERENCE.read_bytes()
 
 
 def test_show_round_trip_is_exact(circle_show, tmp_path):
-    paths = write_crazyswarm(circle_show, tmp_path / "out")
-    assert [p.name for p in paths] == ["d0.csv", "d1.csv", "d2.csv"]
+    *paths, sidecar = write_crazyswarm(circle_show, tmp_path / "out")
+    assert [p.name for p in paths] == ["d0.csv", "d1.csv", "d2.csv"] and sidecar.name == "showctl-export.json"
     assert paths[0].read_text().splitlines()[0] == ",".join(HEADER) + ","
     t = np.linspace(circle_show.start_s, circle_show.end_s, 997)
     for path, traj in zip(paths, circle_show.trajectories.trajectories):
-        back = read_crazyswarm(path)
-        np.testing.assert_array_equal(back.breaks_s[-1], traj.end_s - circle_show.start_s)
-        np.testing.assert_allclose(back.evaluate(t - circle_show.start_s), traj.evaluate(t), atol=1e-9)
+        back = read_crazyswarm(path)  # t = 0 is the music's start: show time, unshifted
+        np.testing.assert_array_equal(back.breaks_s[-1], traj.end_s)
+        np.testing.assert_allclose(back.evaluate(t), traj.evaluate(t), atol=1e-9)
 
 
 def test_late_starting_drone_gets_a_leading_hold(tmp_path):
@@ -74,7 +74,7 @@ def test_late_starting_drone_gets_a_leading_hold(tmp_path):
         stage=Stage(geofence=Geofence(min_m=(-3.0, -3.0, -1.0), max_m=(3.0, 3.0, 3.0))),
         profile=load_profile(),
     )
-    _, pb = write_crazyswarm(show, tmp_path)
+    _, pb, _ = write_crazyswarm(show, tmp_path)
     back = read_crazyswarm(pb)
     np.testing.assert_allclose(back.breaks_s, [0.0, 1.5, 3.5])
     np.testing.assert_allclose(back.evaluate(2.5), late.evaluate(2.5))
@@ -103,7 +103,7 @@ def test_degree_nine_piece_is_refitted_within_tolerance():
 
 def test_unsafe_names_stay_inside_the_output_dir(tmp_path):
     c = np.zeros((1, 1, 4))
-    (p,) = write_crazyswarm(_single_show(Trajectory(np.array([0.0, 1.0]), c), "../../evil/x"), tmp_path)
+    p, _ = write_crazyswarm(_single_show(Trajectory(np.array([0.0, 1.0]), c), "../../evil/x"), tmp_path)
     assert p.parent == tmp_path and p.name == "evil_x.csv"
 
 

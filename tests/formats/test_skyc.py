@@ -15,7 +15,6 @@ from hypothesis import strategies as st
 from showctl.errors import ShowError
 from showctl.formats import skyc
 from showctl.formats.skyc import read_skyc, skyc_document, velocity_jumps, write_skyc
-from showctl.frames import enu_to_nwu
 from showctl.platform import load_profile
 
 from .conftest import SKYC_REFERENCE
@@ -68,13 +67,16 @@ def test_round_trip_reproduces_positions_within_1mm(circle_show, tmp_path):
     assert [s.label for s in back.sources] == ["d0 trajectory", "d1 trajectory", "d2 trajectory"]
 
 
-def test_written_document_is_skybrush_shaped_and_nwu(circle_show, tmp_path):
+def test_written_document_is_skybrush_shaped_in_the_stage_frame(circle_show, tmp_path):
     path = write_skyc(circle_show, tmp_path / "c.skyc")
     with zipfile.ZipFile(path) as zf:
         assert zf.namelist() == ["show.json"]
         doc = json.loads(zf.read("show.json"))
     assert doc["version"] == 1 and doc["environment"] == {"type": "indoor"}
     assert doc["meta"]["title"] == "circle test"
+    own = doc["meta"]["showctl"]  # the time origin and the frame, stated
+    assert own["time_origin"]["kind"] == "music" and own["time_origin"]["show_time_s"] == 0.0
+    assert own["frame"]["name"] == "stage" and own["segment_times"] == "whole milliseconds"
     val = doc["settings"]["validation"]
     assert val["minDistance"] == 1.2 and val["maxAltitude"] == 8.0
     assert val["maxVelocityZ"] == 0.8 and val["maxVelocityZUp"] == 1.0
@@ -82,18 +84,20 @@ def test_written_document_is_skybrush_shaped_and_nwu(circle_show, tmp_path):
     assert len(drones) == 3 and all(d["type"] == "generic" for d in drones)
     s0 = drones[0]["settings"]
     assert s0["name"] == "d0"
-    # home of d0 is ENU (3, 0, 0) = 3 m east = NWU (0, −3, 0)
-    assert s0["home"] == pytest.approx([0.0, -3.0, 0.0])
+    # indoor: the stage frame unchanged, as Skybrush uploads it (and as the Crazyswarm CSV holds it):
+    # home of d0 is stage (3, 0, 0), 3 m to the audience's right
+    assert s0["home"] == pytest.approx([3.0, 0.0, 0.0])
     traj = s0["trajectory"]
     assert traj["version"] == 1 and traj["takeoffTime"] == 0.0
-    assert traj["points"][0] == [0.0, pytest.approx([0.0, -3.0, 0.0]), []]
+    assert traj["points"][0] == [0.0, pytest.approx([3.0, 0.0, 0.0]), []]
     times = [p[0] for p in traj["points"]]
     assert all(b > a for a, b in zip(times, times[1:]))
+    assert all(abs(round(t * 1000) - t * 1000) < 1e-6 for t in times)  # whole milliseconds
     assert all(len(p[2]) in (0, 2) for p in traj["points"])
-    # geofence box ENU x ∈ [−6, 7], y ∈ [−5, 6] → NWU corner (y, −x) of (−6, −5) is (−5, 6)
+    # geofence box x ∈ [−6, 7], y ∈ [−5, 6]: its first corner unchanged
     poly = doc["settings"]["geofence"]["polygons"][0]
     assert poly["isInclusion"] is True
-    assert poly["points"][0] == pytest.approx([-5.0, 6.0, 0.0])
+    assert poly["points"][0] == pytest.approx([-6.0, -5.0, 0.0])
 
 
 def test_resampling_uses_fewer_segments_for_cubics(circle_show):
