@@ -38,7 +38,7 @@ from showctl.compiled import CompiledShow
 from showctl.errors import ShapeError, ShowctlError, ShowError
 from showctl.formats.origin import STAGE_FRAME, TimeOrigin, resolve_time_origin
 from showctl.formats.poly4d import MAX_PIECES as MAX_PIECES_CRAZYFLIE
-from showctl.formats.refit import refit
+from showctl.formats.refit import KinematicBounds, refit
 from showctl.outputs import OutputError, write_atomic
 from showctl.trajectory import AXES, Trajectory, TrajectorySet, derivative_coeffs
 
@@ -261,10 +261,11 @@ GROUND_BAND_M = 0.01
 """A compiled piece with an end this close to the ground (m) is copied exactly by the refit."""
 
 
-def ground_knots(trajectory: Trajectory, ground_z_m: float) -> np.ndarray:
+def fixed_knots(trajectory: Trajectory, ground_z_m: float) -> np.ndarray:
     """Show times that must be refit knots: the curve's start and end, and both ends of every piece
-    that begins or ends on the ground (take-off, landing). Copied exactly, those pieces never
-    dip below the floor as a refit across them could (by 0.1 mm on intro_5)."""
+    that begins or ends on the ground. Copied exactly, take-off and landing never dip below the
+    floor as a refit across them could (by 0.1 mm on intro_5). (Knots at every rest, the ends of
+    every move, were tried too: formations_50 then needs 26-30 pieces instead of 20-25.)"""
     b = trajectory.breaks_s
     z0 = trajectory.coeffs[:, 0, 2]
     z1 = trajectory.evaluate(b[1:] - 1e-12)[:, 2]
@@ -309,7 +310,8 @@ def crazyswarm_export(
         return CrazyswarmExport(names, tuple(ds), tuple(cs), origin, False, max_pieces, tolerance_m,
                                 yaw_tolerance_rad, np.zeros(n), np.zeros(n))
     fit = refit(list(show.trajectories.trajectories), origin.show_time_s, tolerance_m, yaw_tolerance_rad, max_pieces,
-                knots_s=[ground_knots(t, show.stage.ground_z_m) for t in show.trajectories.trajectories])
+                knots_s=[fixed_knots(t, show.stage.ground_z_m) for t in show.trajectories.trajectories],
+                bounds=KinematicBounds.for_show(show.trajectories, show.profile))
     over = np.nonzero(fit.piece_counts > max_pieces)[0]
     if over.size:
         i = int(over[0])

@@ -25,8 +25,10 @@ the compiled ones.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from math import comb
+from typing import Any
 
 import numpy as np
 
@@ -103,12 +105,59 @@ class _FlatEval:
         return out
 
 
-def _fit(ev: _FlatEval, drones: np.ndarray, a_s: np.ndarray, b_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class KinematicBounds:
+    """What a refitted piece may not exceed at its samples (the platform's limits, a little inside
+    them: the samples miss the peaks between them, which ``showctl.validate`` finds exactly).
+
+    A refit within 2 cm can still be 0.05 m/s faster than the curve (formations_50's waves: the
+    descent went 0.754 → 0.804 m/s over a 0.8 m/s limit), so position alone is not enough.
+    """
+
+    horizontal_speed_mps: float = math.inf
+    climb_speed_mps: float = math.inf
+    descent_speed_mps: float = math.inf
+    horizontal_accel_mps2: float = math.inf
+    yaw_rate_radps: float = math.inf
+
+    @staticmethod
+    def for_show(trajectories: Any, profile: Any, share: float = 0.998, step_s: float = CHECK_STEP_S) -> KinematicBounds:
+        """``share`` of a :class:`~showctl.platform.PlatformProfile`'s limits, or the curves' own
+        peaks (sampled every ``step_s``) where those are higher: a refit is not held to a limit its
+        curve already breaks (validation judges that).
+
+        Args:
+            trajectories: the compiled curves (a :class:`~showctl.trajectory.TrajectorySet`).
+        """
+        peaks = np.zeros(5)
+        t_all = np.arange(trajectories.start_s, trajectories.end_s + step_s, step_s)
+        for t in np.array_split(t_all, max(1, t_all.size // 2000)):
+            v = trajectories.evaluate(t, 1)
+            a = trajectories.evaluate(t, 2)
+            peaks = np.maximum(peaks, [np.hypot(v[..., 0], v[..., 1]).max(), v[..., 2].max(), -v[..., 2].min(),
+                                       np.hypot(a[..., 0], a[..., 1]).max(), np.abs(v[..., 3]).max()])
+        limits = share * np.array([profile.max_horizontal_speed_mps, profile.max_climb_speed_mps,
+                                   profile.max_descent_speed_mps, profile.max_horizontal_accel_mps2,
+                                   profile.max_yaw_rate_radps])
+        return KinematicBounds(*[float(x) for x in np.maximum(limits, peaks)])
+
+    def within(self, vel: np.ndarray, acc: np.ndarray) -> np.ndarray:
+        """(n,) True where velocities and accelerations (n, S, 4) stay within the bounds at every sample."""
+        hs = np.hypot(vel[..., 0], vel[..., 1]).max(axis=1)
+        ha = np.hypot(acc[..., 0], acc[..., 1]).max(axis=1)
+        return ((hs <= self.horizontal_speed_mps) & (vel[..., 2].max(axis=1) <= self.climb_speed_mps)
+                & (-vel[..., 2].min(axis=1) <= self.descent_speed_mps) & (ha <= self.horizontal_accel_mps2)
+                & (np.abs(vel[..., 3]).max(axis=1) <= self.yaw_rate_radps))
+
+
+def _fit(ev: _FlatEval, drones: np.ndarray, a_s: np.ndarray, b_s: np.ndarray,
+         bounds: KinematicBounds | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Degree-7 pieces over [a, b] per drone and their worst sampled errors.
 
     Returns:
         coefficients in τ = t − a, (n, 8, 4), and the max position error (n,) (m) and yaw error (n,)
-        (rad) at the samples, evaluated from float32 coefficients in float32 (as the firmware does).
+        (rad) at the samples, evaluated from float32 coefficients in float32 (as the firmware does);
+        a piece that leaves ``bounds`` somewhere gets an infinite position error.
     """
     h = b_s - a_s
     ends = np.stack([a_s, b_s], axis=1)  # (n, 2)
@@ -131,7 +180,21 @@ def _fit(ev: _FlatEval, drones: np.ndarray, a_s: np.ndarray, b_s: np.ndarray) ->
     coeffs = coeffs_s / (h[:, None, None] ** np.arange(8)[None, :, None])
     got = horner_float32(coeffs.astype(np.float32), (t - a_s[:, None]).astype(np.float32))
     err = got.astype(float) - f
-    return coeffs, np.linalg.norm(err[..., :3], axis=-1).max(axis=1), np.abs(err[..., 3]).max(axis=1)
+    pos = np.linalg.norm(err[..., :3], axis=-1).max(axis=1)
+    if bounds is not None:
+        tau = t - a_s[:, None]
+        vel = _eval_tau(derivative_coeffs(coeffs, 1), tau)
+        acc = _eval_tau(derivative_coeffs(coeffs, 2), tau)
+        pos = np.where(bounds.within(vel, acc), pos, np.inf)
+    return coeffs, pos, np.abs(err[..., 3]).max(axis=1)
+
+
+def _eval_tau(coeffs: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Horner in float64: coeffs (n, D+1, 4), tau (n, S) → (n, S, 4)."""
+    out = np.broadcast_to(coeffs[:, None, -1, :], tau.shape + (coeffs.shape[2],)).copy()
+    for j in range(coeffs.shape[1] - 2, -1, -1):
+        out = out * tau[..., None] + coeffs[:, None, j, :]
+    return out
 
 
 def horner_float32(coeffs: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
@@ -173,7 +236,8 @@ class RefitResult:
 
 
 def refit(trajectories: list[Trajectory], origin_s: float, tolerance_m: float, yaw_tolerance_rad: float,
-          max_pieces: int, knots_s: list[np.ndarray] | None = None) -> RefitResult:
+          max_pieces: int, knots_s: list[np.ndarray] | None = None,
+          bounds: KinematicBounds | None = None) -> RefitResult:
     """Fewest degree-7 pieces (greedy, ms knots) within the tolerances, from ``origin_s`` to each end.
 
     The greedy search aims at a share of the tolerances (:data:`AIM`) and the result is checked at
@@ -189,13 +253,14 @@ def refit(trajectories: list[Trajectory], origin_s: float, tolerance_m: float, y
         max_pieces: pieces allowed per drone.
         knots_s: per drone, show times that must be knots (rounded to the ms grid), e.g. the ends
             of the pieces on the ground, so that take-off and landing are copied, not refitted.
+        bounds: speeds and accelerations no piece may exceed at its samples.
     """
     if not tolerance_m > 0 or not yaw_tolerance_rad > 0:
         raise ShapeError("refit tolerances must be positive")
     ev = _FlatEval(trajectories)
     result = None
     for aim in AIM:
-        d, c = _greedy(ev, origin_s, aim * tolerance_m, aim * yaw_tolerance_rad, max_pieces, knots_s)
+        d, c = _greedy(ev, origin_s, aim * tolerance_m, aim * yaw_tolerance_rad, max_pieces, knots_s, bounds)
         pos_err, yaw_err = refit_error(trajectories, origin_s, d, c)
         result = RefitResult(d, c, pos_err, yaw_err)
         if np.all(pos_err <= tolerance_m) and np.all(yaw_err <= yaw_tolerance_rad):
@@ -209,7 +274,8 @@ AIM = (0.95, 0.8, 0.5)
 
 
 def _greedy(ev: _FlatEval, origin_s: float, tolerance_m: float, yaw_tolerance_rad: float,
-            max_pieces: int, knots_s: list[np.ndarray] | None) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+            max_pieces: int, knots_s: list[np.ndarray] | None,
+            bounds: KinematicBounds | None) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     """Knots placed greedily (see the module docstring): per drone durations (K,) and coeffs (K, 8, 4)."""
     n = ev.start.size
     end_ms = np.ceil((ev.end - origin_s) / GRID_S - 1e-6).astype(np.int64)
@@ -226,7 +292,7 @@ def _greedy(ev: _FlatEval, origin_s: float, tolerance_m: float, yaw_tolerance_ra
                            if fixed[i][-1] > a_ms[i] else int(end_ms[i])) for i in active], dtype=np.int64)
         best = lo.copy()
         # First try the whole rest; then bisect the largest feasible end on the ms grid.
-        _, e, y = _fit(ev, active, origin_s + a_ms[active] * GRID_S, origin_s + hi * GRID_S)
+        _, e, y = _fit(ev, active, origin_s + a_ms[active] * GRID_S, origin_s + hi * GRID_S, bounds)
         done = (e <= tolerance_m) & (y <= yaw_tolerance_rad)
         best[done] = hi[done]
         lo_b, hi_b = lo.copy(), hi.copy()
@@ -237,7 +303,8 @@ def _greedy(ev: _FlatEval, origin_s: float, tolerance_m: float, yaw_tolerance_ra
                 break
             mid = (lo_b + hi_b) // 2
             sel = np.nonzero(open_)[0]
-            _, e, y = _fit(ev, active[sel], origin_s + a_ms[active[sel]] * GRID_S, origin_s + mid[sel] * GRID_S)
+            _, e, y = _fit(ev, active[sel], origin_s + a_ms[active[sel]] * GRID_S, origin_s + mid[sel] * GRID_S,
+                           bounds)
             ok = (e <= tolerance_m) & (y <= yaw_tolerance_rad)
             lo_b[sel[ok]] = mid[sel[ok]]
             hi_b[sel[~ok]] = mid[sel[~ok]]
