@@ -31,8 +31,11 @@ err_console = Console(stderr=True)
 
 def fail(exc: ShowctlError) -> typer.Exit:
     """Print a typed error the way a crew should see it and return the Exit to raise."""
-    # the message is shown as written: a name with "[/]" in it is not rich markup
-    err_console.print(Text.assemble(("error:", "bold red"), f" {exc.__class__.__name__}: {exc}"), highlight=False)
+    # the message is shown as written: a name with "[/]" in it is not rich markup, and its
+    # control characters are written visibly (showctl.ui.text)
+    from showctl.ui.text import text
+
+    err_console.print(Text.assemble(("error:", "bold red"), " ", text(f"{exc.__class__.__name__}: {exc}", newlines=True)))
     return typer.Exit(exc.exit_code)
 
 

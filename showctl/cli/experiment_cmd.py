@@ -7,10 +7,10 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.table import Table
 
 from showctl.cli import app, fail
 from showctl.errors import ShowctlError
+from showctl.ui.text import Table, joined, text
 
 experiment_app = typer.Typer(help="The paper's experiments (Section V) in simulation.", no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
@@ -74,7 +74,7 @@ def fig7(
         t.add_row(r.preset, r.safety_model, f"{r.speed_mps:g}", f"{r.min_distance_m:.2f}", f"{r.max_violation_m:.2f}",
                   f"{r.late_peak_to_peak_m:.2f}")
     Console().print(t)
-    Console().print("plots: " + ", ".join(str(p) for p in paths))
+    Console().print(text("plots: " + joined(paths)))
 
 
 @experiment_app.command("geofence")
@@ -107,4 +107,4 @@ def geofence(
         t.add_row(r.preset, f"{r.a_max_mps2:g}", f"{r.speed_mps:g}", f"{r.violation_median_m:.2f}",
                   f"{r.violation_min_m:.2f}", f"{r.violation_max_m:.2f}")
     Console().print(t)
-    Console().print("plots: " + ", ".join(str(p) for p in paths))
+    Console().print(text("plots: " + joined(paths)))

@@ -9,6 +9,7 @@ from rich.console import Console
 
 from showctl.cli import app, fail
 from showctl.errors import ConfigError, ShowctlError
+from showctl.ui.text import text
 
 fleet_app = typer.Typer(help="A MAVLink fleet's signing keys (FLEET.yaml `signing:`).", no_args_is_help=True)
 app.add_typer(fleet_app, name="fleet")
@@ -24,8 +25,7 @@ def secret(path: Path = typer.Argument(..., help="Where to write the new fleet s
         p = make_fleet_secret(path)
     except ShowctlError as exc:
         raise fail(exc) from None
-    Console().print(f"fleet secret written to {p} (mode 600); keep it off the show network", highlight=False,
-                    markup=False)
+    Console().print(text(f"fleet secret written to {p} (mode 600); keep it off the show network"))
 
 
 @fleet_app.command("sign")
@@ -50,7 +50,7 @@ def sign(fleet_path: Path = typer.Argument(..., metavar="FLEET.yaml"),
                               hint="each drone needs the link to its first serial port (SERIAL0) to take a key")
         for d in spec.drones:
             provision(d.setup_connection, d.system_id, vehicle_key(secret_, d.system_id), timeout_s)
-            console.print(f"  {d.name}: system {d.system_id} signs with its key", highlight=False, markup=False)
+            console.print(text(f"  {d.name}: system {d.system_id} signs with its key"))
     except ShowctlError as exc:
         raise fail(exc) from None
     console.print(f"{len(spec.drones)} vehicles provisioned; fly them on a link other than SERIAL0", highlight=False,

@@ -17,6 +17,7 @@ from rich.text import Text
 
 from showctl.cli import app, bench_app, fail
 from showctl.errors import ConfigError, FleetError, ShowctlError
+from showctl.ui.text import joined, text, visible
 
 
 def parse_start_at(text: str | None, now_epoch_s: float) -> float | None:
@@ -176,11 +177,12 @@ def fly(
         except BaseException:
             fleet.close()
             raise
-        console.print(f"[bold]showctl fly[/] {show.name}: {show.n_drones} drones, {show.duration_s:.1f} s, {kind}")
+        console.print(Text.assemble(("showctl fly", "bold"), " ",
+                                    text(f"{show.name}: {show.n_drones} drones, {show.duration_s:.1f} s, {kind}")))
         for f in report.findings:
             style = "red" if f.severity == "error" else "yellow"
-            console.print(f"  [{style}]{f.severity}[/] {f.check}: {f.message}", highlight=False)
-        console.print(report.summary_line(), highlight=False)
+            console.print(Text.assemble("  ", (f.severity, style), " ", text(f"{f.check}: {f.message}", newlines=True)))
+        console.print(text(report.summary_line(), newlines=True))
         if not report.ok:
             fleet.close()
             raise typer.Exit(2)
@@ -239,7 +241,7 @@ def fly(
             _disarm_quietly(fleet)
             console.print("aborted before the start: every drone is still on the ground")
             raise typer.Exit(130)
-        console.print("[bold green]show clock running[/]  " + interp.prompt)
+        console.print(Text.assemble(("show clock running", "bold green"), "  ", text(interp.prompt)))
         dash.start()
         _quiet_gc()
         try:
@@ -255,18 +257,16 @@ def fly(
         fleet.close()
     s = result.summary
     console.print(summary_renderable(s, title=f"fly {show.name}"))
-    console.print(f"landed {len(result.landed)}/{show.n_drones}" + (f"; LOST (check them!): {', '.join(result.lost)}" if result.lost else "")
-                  + (f"; released to their autopilots: {', '.join(result.released)}" if result.released else "")
-                  + (f"; STILL ARMED: {', '.join(result.left_armed)}" if result.left_armed else ""),
-                  highlight=False, markup=False, soft_wrap=True)
+    console.print(text(f"landed {len(result.landed)}/{show.n_drones}" + (f"; LOST (check them!): {joined(result.lost)}" if result.lost else "")
+                       + (f"; released to their autopilots: {joined(result.released)}" if result.released else "")
+                       + (f"; STILL ARMED: {joined(result.left_armed)}" if result.left_armed else "")), soft_wrap=True)
     verdict = result.verdict
-    console.print(Text(verdict.text, style="bold green" if verdict.flown else "bold red"), soft_wrap=True)
+    console.print(text(verdict.text, style="bold green" if verdict.flown else "bold red", newlines=True), soft_wrap=True)
     console.print(f"control loop work per tick: p50 {result.tick_p50_ms:.2f} ms, p99 {result.tick_p99_ms:.2f} ms, "
                   f"max {result.tick_max_ms:.2f} ms (period {1e3 / rate:.1f} ms)", highlight=False)
     h = result.log_health
-    console.print(f"flight log: {result.log_path or log_path}"
-                  + ("" if h is None or h.ok else f" — {h.describe(flight_end_s=result.end_s)}"),
-                  highlight=False, markup=False, soft_wrap=True)
+    console.print(text(f"flight log: {result.log_path or log_path}"
+                       + ("" if h is None or h.ok else f" — {h.describe(flight_end_s=result.end_s)}")), soft_wrap=True)
     raise typer.Exit(0 if result.ok else 1)
 
 
@@ -335,7 +335,7 @@ def agent(
         cfg = AgentConfig(drone=drone, connect=list(connect or []), listen=list(listen or []), faults=faults,
                           seed=seed, speedup=speedup, max_clock_offset_s=max_offset, backend=backend,
                           settle_timeout_s=settle_timeout, wait_s=wait, key_dir=key_dir, log_path=log)
-        code = run_agent(show, cfg, log=lambda m: print(m, file=sys.stderr, flush=True))
+        code = run_agent(show, cfg, log=lambda m: print(visible(m, newlines=True), file=sys.stderr, flush=True))
     except ShowctlError as exc:
         raise fail(exc) from None
     raise typer.Exit(code)

@@ -9,6 +9,7 @@ from rich.console import Console
 
 from showctl.cli import app, fail
 from showctl.errors import ConfigError, ShowctlError
+from showctl.ui.text import text
 
 keys_app = typer.Typer(help="Signing keys and TLS certificates for `fly --distributed` and `agent`.",
                        no_args_is_help=True)
@@ -50,14 +51,13 @@ def make(
                               title=show_path.stem if show_path is not None else "")
     except ShowctlError as exc:
         raise fail(exc) from None
-    console.print(f"keys for the conductor and {len(names)} drones in {key_dir} "
-                  f"({'Ed25519 signing keys and TLS certificates' if tls else 'Ed25519 signing keys'}, "
-                  f"private files 0600)", highlight=False, markup=False)
-    console.print(f"  conductor  {fingerprint(bundle.conductor)}", highlight=False, markup=False)
+    console.print(text(f"keys for the conductor and {len(names)} drones in {key_dir} "
+                       f"({'Ed25519 signing keys and TLS certificates' if tls else 'Ed25519 signing keys'}, "
+                       f"private files 0600)"))
+    console.print(text(f"  conductor  {fingerprint(bundle.conductor)}"))
     for n in names:
-        console.print(f"  {n:<10} {fingerprint(bundle.drones[n])}", highlight=False, markup=False)
-    console.print(f"fly with: showctl fly SHOW --distributed --key-dir {key_dir} --listen tls/HOST:PORT", highlight=False,
-                  markup=False)
+        console.print(text(f"  {n:<10} {fingerprint(bundle.drones[n])}"))
+    console.print(text(f"fly with: showctl fly SHOW --distributed --key-dir {key_dir} --listen tls/HOST:PORT"))
 
 
 @keys_app.command("check")
@@ -79,9 +79,9 @@ def check(
         raise fail(exc) from None
     findings = check_bundle(ring.bundle, names, tls=ring.has_tls)
     for f in findings:
-        console.print(f"  error keys: {f}", highlight=False, markup=False)
+        console.print(text(f"  error keys: {f}"))
     if findings:
         console.print(f"keys NOT fine: {len(findings)} findings", highlight=False)
         raise typer.Exit(1)
-    console.print(f"keys fine: {party}'s private keys and {len(names)} drones' public keys"
-                  f"{' and certificates' if ring.has_tls else ''}", highlight=False, markup=False)
+    console.print(text(f"keys fine: {party}'s private keys and {len(names)} drones' public keys"
+                       f"{' and certificates' if ring.has_tls else ''}"))

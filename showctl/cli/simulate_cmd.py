@@ -7,11 +7,11 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.text import Text
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from showctl.cli import app, fail
 from showctl.errors import ConfigError, ShowctlError
+from showctl.ui.text import text, visible
 
 
 def parse_overrides(items: list[str] | None) -> dict:
@@ -96,10 +96,10 @@ def simulate(
         )
         cfg.controller_config(show)  # bad overrides fail before the run
         total = (show.end_s if end is None else min(end, show.end_s)) + 0.5
-        with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
+        with Progress(TextColumn("simulating", style="bold"), TextColumn("{task.description}", markup=False), BarColumn(),
                       TextColumn("{task.completed:.1f}/{task.total:.1f} s show time"), TimeElapsedColumn(),
                       console=Console(stderr=True), transient=True, disable=as_json) as progress:
-            task = progress.add_task(show.name, total=total)
+            task = progress.add_task(visible(show.name), total=total)
             res = simulate_show(show, cfg, on_tick=lambda rec: progress.update(task, completed=min(rec.t_s, total)))
     except ShowctlError as exc:
         raise fail(exc) from None
@@ -120,8 +120,8 @@ def simulate(
         print(json.dumps(out, indent=2))
     else:
         console.print(summary_renderable(s, title=f"simulate {show.name} — faults {faults}, seed {seed}"))
-        console.print(Text(verdict.text, style="bold green" if verdict.flown else "bold red"), soft_wrap=True)
+        console.print(text(verdict.text, style="bold green" if verdict.flown else "bold red", newlines=True), soft_wrap=True)
         if res.log_path is not None:
-            console.print(f"flight log: {res.log_path}", highlight=False, markup=False)
+            console.print(text(f"flight log: {res.log_path}"), soft_wrap=True)
     if not verdict.flown:
         raise typer.Exit(1)

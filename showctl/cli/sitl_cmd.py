@@ -11,6 +11,7 @@ from rich.console import Console
 
 from showctl.cli import app, fail
 from showctl.errors import ConfigError, ShowctlError
+from showctl.ui.text import text
 
 sitl_app = typer.Typer(help="Real ArduCopter firmware (SITL) to fly shows against.", no_args_is_help=True)
 app.add_typer(sitl_app, name="sitl")
@@ -86,10 +87,9 @@ def up(
     except ShowctlError as exc:
         raise fail(exc) from None
     for name, inst in zip(show.drone_names, sitl.instances):
-        console.print(f"  {name}: pid {inst.pid}, MAV_SYSID {inst.system_id}, {inst.connection}, {inst.workdir}",
-                      highlight=False, markup=False)
-    console.print(f"{len(sitl.instances)} vehicles booting (their estimators need 30-40 s); fleet file {fleet_out}. "
-                  "Ctrl-C stops them.", highlight=False, markup=False)
+        console.print(text(f"  {name}: pid {inst.pid}, MAV_SYSID {inst.system_id}, {inst.connection}, {inst.workdir}"))
+    console.print(text(f"{len(sitl.instances)} vehicles booting (their estimators need 30-40 s); fleet file {fleet_out}. "
+                       "Ctrl-C stops them."))
     done = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: done.set())
     signal.signal(signal.SIGTERM, lambda *_: done.set())
@@ -97,7 +97,7 @@ def up(
         while not done.wait(0.5):
             dead = [i for i in sitl.instances if not i.alive()]
             if dead:
-                console.print(f"SITL {dead[0].workdir.name} exited:\n{dead[0].log_tail()}", markup=False)
+                console.print(text(f"SITL {dead[0].workdir.name} exited:\n{dead[0].log_tail()}", newlines=True))
                 break
     finally:
         sitl.stop()

@@ -21,10 +21,11 @@ from typing import Any, Optional
 
 import typer
 from rich.console import Console
-from rich.table import Table
+from rich.text import Text
 
 from showctl.cli import app, bench_app, fail
 from showctl.errors import ShowctlError, ShowError
+from showctl.ui.text import Table, joined, text, visible
 
 _MAX_NAMES = 4
 
@@ -121,11 +122,11 @@ def _run_rehearsal(compiled: Any, report: Any, n: int, faults: str, seed: int, p
     from showctl.validate.report import Finding
 
     load_sensor_profile(faults)  # a bad preset fails before any process starts
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    columns = (TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=Console(stderr=True)) as progress:
 
         def bar(a_max: Any) -> Any:
-            task = progress.add_task(f"rehearsing {n} runs, faults {faults}, a_max {_a_max_text(a_max)}", total=n)
+            task = progress.add_task(visible(f"rehearsing {n} runs, faults {faults}, a_max {_a_max_text(a_max)}"), total=n)
             return lambda: progress.advance(task)
 
         res = rehearse(compiled, n, faults, seed, processes, progress=bar(compiled.stage.a_max_mps2))
@@ -166,14 +167,14 @@ def _run_rehearsal(compiled: Any, report: Any, n: int, faults: str, seed: int, p
 def render_report(report: Any, console: Console, limit: int | None = 40) -> None:
     """The report as rich tables: a verdict line, the measured peaks, then the findings.
 
-    A measured value is printed with enough decimals to differ visibly from its limit."""
+    A measured value is printed with enough decimals to differ visibly from its limit. Every name,
+    message and path is shown as written (:mod:`showctl.ui.text`: Text, never markup)."""
     from showctl.validate.report import shown as visible
 
-    verdict = "[bold green]CLEAR[/]" if report.clear else "[bold red]NOT CLEAR[/]"
-    console.print(
-        f"{verdict}  {report.show} ({report.origin}): {report.n_drones} drones, {report.duration_s:.1f} s, "
-        f"{len(report.errors)} error(s), {len(report.warnings)} warning(s)", highlight=False,
-    )
+    verdict = Text("CLEAR", style="bold green") if report.clear else Text("NOT CLEAR", style="bold red")
+    console.print(Text.assemble(
+        verdict, text(f"  {report.show} ({report.origin}): {report.n_drones} drones, {report.duration_s:.1f} s, "
+                      f"{len(report.errors)} error(s), {len(report.warnings)} warning(s)")))
     peaks = Table(title="Measured over the whole show", show_lines=False)
     for col in ("check", "value", "limit", "t (s)", "drones", "note"):
         peaks.add_column(col)
@@ -183,7 +184,7 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
         peaks.add_row(p.kind, value, "" if p.limit is None else f"{p.limit:.3f}",
                       "" if p.t_s is None else f"{p.t_s:.2f}", ", ".join(p.drones[:2]), p.note)
     if report.not_checked:
-        console.print(f"[yellow]not checked:[/] {', '.join(report.not_checked)}", highlight=False)
+        console.print(Text.assemble(("not checked:", "yellow"), " ", text(", ".join(report.not_checked), newlines=True)))
     console.print(peaks)
     if report.findings:
         _render_findings(report, console, limit)
@@ -199,10 +200,10 @@ def _render_findings(report: Any, console: Console, limit: int | None) -> None:
         table.add_column(col)
     shown = report.findings if limit is None else report.findings[:limit]
     for f in shown:
-        names = ", ".join(f.drones[:_MAX_NAMES]) + (f" +{len(f.drones) - _MAX_NAMES}" if len(f.drones) > _MAX_NAMES else "")
+        names = joined(f.drones[:_MAX_NAMES]) + (f" +{len(f.drones) - _MAX_NAMES}" if len(f.drones) > _MAX_NAMES else "")
         t = "" if f.t_s is None else f"{f.t_s:.2f}" + ("" if f.t_end_s is None else f"–{f.t_end_s:.2f}")
         table.add_row(
-            "[red]error[/]" if f.severity == "error" else "[yellow]warn[/]",
+            Text("error", style="red") if f.severity == "error" else Text("warn", style="yellow"),
             f.kind, t, f.bar_beat or "", names,
             "" if f.measured is None else f"{f.measured:.3f} {f.unit}" if f.limit is None
             else f"{visible(f.measured, f.limit)} {f.unit}",
@@ -211,9 +212,10 @@ def _render_findings(report: Any, console: Console, limit: int | None) -> None:
         )
     console.print(table)
     if limit is not None and len(report.findings) > limit:
-        console.print(f"… {len(report.findings) - limit} more (use --all or --json)")
+        console.print(f"… {len(report.findings) - limit} more (use --all or --json)", markup=False, highlight=False)
     for f in report.errors[:10]:
-        console.print(f"[red]•[/] {f.message}" + (f"\n  hint: {f.hint}" if f.hint else ""), highlight=False)
+        console.print(Text.assemble(("•", "red"), " ", text(f.message + (f"\n  hint: {f.hint}" if f.hint else ""),
+                                                             newlines=True)))
 
 
 def _render_rehearsal(r: dict, console: Console) -> None:
@@ -224,8 +226,10 @@ def _render_rehearsal(r: dict, console: Console) -> None:
     m = lambda v: "— (no run flew)" if v is None else f"{v:.3f} m"  # noqa: E731
     p99 = lambda v: "— (needs ≥ 100 runs)" if v is None else f"{v:.3f} m"  # noqa: E731
     last = r["seed"] + r["n_runs"] - 1
-    flown = "" if r["n_flown"] == r["n_runs"] else f"; [red]{r['n_runs'] - r['n_flown']} could not be flown[/]"
-    t.add_row("runs", f"{r['n_runs']} (seeds {r['seed']}–{last}){flown}")
+    runs = Text(f"{r['n_runs']} (seeds {r['seed']}–{last})")
+    if r["n_flown"] != r["n_runs"]:
+        runs.append(f"; {r['n_runs'] - r['n_flown']} could not be flown", style="red")
+    t.add_row("runs", runs)
     t.add_row("faults", r["faults"])
     t.add_row("worst separation (closest pair, any run)",
               f"{m(r['worst_min_separation_m'])}; hard minimum {r['min_separation_m']:.3f} m")
@@ -239,8 +243,9 @@ def _render_rehearsal(r: dict, console: Console) -> None:
     t.add_row("p99 of per-run fence excursion", p99(r["p99_inner_fence_excursion_m"]))
     t.add_row("recommended inflation (Δd)", m(r["recommended_inflation_m"]))
     held = r["hard_limits_held"] and r["n_flown"] > 0
-    t.add_row("hard limits held in every run", ("[green]yes[/]" if r["complete"] else "[yellow]in the runs that flew[/]")
-              if held else "[red]no[/]")
+    t.add_row("hard limits held in every run", (Text("yes", style="green") if r["complete"]
+                                                else Text("in the runs that flew", style="yellow"))
+              if held else Text("no", style="red"))
     if "tune_a_max" in r:
         tu = r["tune_a_max"]
         tried = ", ".join(f"{x['a_max_mps2']:g}→" + ("not flown" if x["worst_d_safe_violation_m"] is None

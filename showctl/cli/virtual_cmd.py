@@ -8,6 +8,7 @@ import typer
 
 from showctl.cli import app, fail
 from showctl.errors import ShowctlError
+from showctl.names import visible
 
 
 @app.command("virtual-drones")
@@ -46,10 +47,10 @@ def virtual_drones(
         except ShowctlError as exc:
             server.stop()
             raise fail(exc) from None
-    typer.echo(f"serving {count} virtual drones ({mode} mode, faults {faults}, seed {seed}) on "
-               f"udp {host}:{port}…{port + count - 1}, system ids {first_system_id}…"
-               f"{first_system_id + count - 1}"
-               + (f"; fleet file {write_fleet}" if write_fleet else "") + " — Ctrl-C to stop")
+    typer.echo(visible(f"serving {count} virtual drones ({mode} mode, faults {faults}, seed {seed}) on "
+                       f"udp {host}:{port}…{port + count - 1}, system ids {first_system_id}…"
+                       f"{first_system_id + count - 1}"
+                       + (f"; fleet file {write_fleet}" if write_fleet else "") + " — Ctrl-C to stop"))
     server.start()
     done = threading.Event()
     try:

@@ -1,6 +1,7 @@
 """One self-contained HTML page: inline CSS, plots as base64 PNG ``data:`` images, no URL at all.
 
-Every text that comes from a log (names, messages, paths) is escaped.
+Every text that comes from a log (names, messages, paths) goes through ``escape``, which is
+:func:`showctl.ui.text.html`: control characters written visibly, then HTML-escaped.
 """
 
 from __future__ import annotations
@@ -8,7 +9,6 @@ from __future__ import annotations
 import base64
 import math
 from collections.abc import Sequence
-from html import escape
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from showctl import __version__
 from showctl.report import plots
 from showctl.report.analysis import VERDICT_CLEAR, VERDICT_NO_DATA, RunAnalysis
 from showctl.report.compare import Comparison
+from showctl.ui.text import html as escape
 
 MAX_EVENT_ROWS = 500
 MAX_DRONE_ROWS = 60

@@ -3,6 +3,10 @@
 Readable at 500 drones: paths are drawn for at most :data:`MAX_PATHS` drones and
 :data:`MAX_PATH_POINTS` points each, per-drone bars turn into sorted profiles above
 :data:`MAX_BARS` drones, and timelines are images rather than one line per drone.
+
+A name from the log is drawn as written: control characters written visibly
+(:func:`showctl.names.visible`, through :func:`_name`) and every Text that can hold one is drawn
+with ``parse_math=False`` (a ``$`` in a name is not mathtext).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from showctl.names import visible
 from showctl.report.analysis import RunAnalysis
 
 MAX_PATHS = 100
@@ -31,6 +36,11 @@ def to_png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=_DPI, bbox_inches="tight", metadata={"Software": None})
     return buf.getvalue()
+
+
+def _name(r: RunAnalysis, i: int) -> str:
+    """Drone ``i``'s name as drawn: control characters written visibly (draw it with parse_math=False)."""
+    return visible(r.name(i))
 
 
 def _fig(w: float = 9.0, h: float = 3.6) -> Figure:
@@ -53,8 +63,8 @@ def min_distance(runs: Sequence[RunAnalysis], labels: Sequence[str] | None = Non
         s = r.separation
         if np.isfinite(s.min_m):
             ax.plot([s.t_s], [s.min_m], "o", color=color, ms=5)
-            ax.annotate(f"{s.min_m:.3f} m  {r.name(s.drones[0])}–{r.name(s.drones[1])}", (s.t_s, s.min_m),
-                        textcoords="offset points", xytext=(6, -12), fontsize=8, color=color)
+            ax.annotate(f"{s.min_m:.3f} m  {_name(r, s.drones[0])}–{_name(r, s.drones[1])}", (s.t_s, s.min_m),
+                        textcoords="offset points", xytext=(6, -12), fontsize=8, color=color, parse_math=False)
     r0 = runs[0]
     ax.axhline(r0.min_separation_m, color="tab:red", ls="--", lw=1.2, label=f"min separation {r0.min_separation_m:g} m")
     ax.axhline(r0.d_safe_m, color="tab:orange", ls=":", lw=1.2, label=f"d_safe {r0.d_safe_m:g} m")
@@ -75,8 +85,8 @@ def fence_distance(runs: Sequence[RunAnalysis], labels: Sequence[str] | None = N
         ax.plot(r.t_s, r.fence.per_tick_m, color=color, lw=1.0, label=f"{label} closest drone to the fence".strip())
         if np.isfinite(r.fence.min_m):
             ax.plot([r.fence.t_s], [r.fence.min_m], "o", color=color, ms=5)
-            ax.annotate(f"{r.fence.min_m:.3f} m  {r.name(r.fence.drone)}", (r.fence.t_s, r.fence.min_m),
-                        textcoords="offset points", xytext=(6, -12), fontsize=8, color=color)
+            ax.annotate(f"{r.fence.min_m:.3f} m  {_name(r, r.fence.drone)}", (r.fence.t_s, r.fence.min_m),
+                        textcoords="offset points", xytext=(6, -12), fontsize=8, color=color, parse_math=False)
     r0 = runs[0]
     ax.axhline(0.0, color="tab:red", ls="--", lw=1.2, label="outer fence")
     if r0.fence_box_m and r0.inner_box_m:
@@ -140,15 +150,15 @@ def _per_drone(ax, r: RunAnalysis, values: Sequence[np.ndarray], names: Sequence
         width = 0.8 / len(values)
         for k, (v, label) in enumerate(zip(values, names)):
             ax.bar(x + (k - (len(values) - 1) / 2) * width, np.nan_to_num(v), width, label=label)
-        ax.set_xticks(x, [r.name(i) for i in range(n)], rotation=90 if n > 12 else 0, fontsize=7)
+        ax.set_xticks(x, [_name(r, i) for i in range(n)], rotation=90 if n > 12 else 0, fontsize=7, parse_math=False)
     else:
         order = np.argsort(-np.nan_to_num(values[0], nan=-np.inf))
         for v, label in zip(values, names):
             ax.plot(np.arange(n), np.asarray(v)[order], lw=1.2, label=f"{label} (sorted by {names[0]})")
         for rank in range(min(5, n)):  # name the worst few
             i = int(order[rank])
-            ax.annotate(r.name(i), (rank, float(np.nan_to_num(values[0][i]))), fontsize=7,
-                        textcoords="offset points", xytext=(4, 2 + 8 * rank))
+            ax.annotate(_name(r, i), (rank, float(np.nan_to_num(values[0][i]))), fontsize=7,
+                        textcoords="offset points", xytext=(4, 2 + 8 * rank), parse_math=False)
         ax.set_xlabel(f"drones, worst first ({n})")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, axis="y")
@@ -211,13 +221,14 @@ def localization_timeline(r: RunAnalysis) -> Figure:
     ax.imshow(lost.astype(float), aspect="auto", interpolation="nearest", cmap=ListedColormap(["#3a9a4a", "#d62728"]),
               vmin=0, vmax=1, extent=(t0, t1 if t1 > t0 else t0 + 1, n - 0.5, -0.5))
     if n <= 30:
-        ax.set_yticks(np.arange(n), [r.name(i) for i in range(n)], fontsize=7)
+        ax.set_yticks(np.arange(n), [_name(r, i) for i in range(n)], fontsize=7, parse_math=False)
     else:
         ax.set_ylabel(f"drone index (0–{n - 1})")
     share = r.localization.share_localized
     worst = int(np.nanargmin(share)) if np.isfinite(share).any() else -1
-    extra = f"; worst {r.name(worst)} {share[worst] * 100:.1f}%" if worst >= 0 else ""
-    ax.set_title(f"Localization (green fresh pose, red lost): {len(r.localization.losses)} losses{extra}")
+    extra = f"; worst {_name(r, worst)} {share[worst] * 100:.1f}%" if worst >= 0 else ""
+    ax.set_title(f"Localization (green fresh pose, red lost): {len(r.localization.losses)} losses{extra}",
+                 parse_math=False)
     ax.set_xlabel("show time [s]")
     return fig
 
@@ -231,7 +242,7 @@ def constraint_activity(r: RunAnalysis) -> Figure:
     im = ax.imshow(np.nan_to_num(share), aspect="auto", interpolation="nearest", cmap="viridis", vmin=0, vmax=100)
     ax.set_xticks(np.arange(len(r.activity.flags)), r.activity.flags)
     if n <= 30:
-        ax.set_yticks(np.arange(n), [r.name(i) for i in range(n)], fontsize=7)
+        ax.set_yticks(np.arange(n), [_name(r, i) for i in range(n)], fontsize=7, parse_math=False)
         for i in range(n):
             for j in range(share.shape[1]):
                 v = share[i, j]

@@ -1,4 +1,8 @@
-"""The terminal summary: rich renderables for one run or a comparison (printing is the CLI's job)."""
+"""The terminal summary: rich renderables for one run or a comparison (printing is the CLI's job).
+
+Every text from a log (names, paths, messages, reasons) is shown as written: Text objects and the
+safe :class:`~showctl.ui.text.Table`, never markup, control characters written visibly.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +11,11 @@ import math
 import numpy as np
 from rich.console import Group, RenderableType
 from rich.panel import Panel
-from rich.table import Table
 from rich.text import Text
 
 from showctl.report.analysis import VERDICT_CLEAR, VERDICT_INCOMPLETE, VERDICT_NO_DATA, RunAnalysis
 from showctl.report.compare import Comparison
+from showctl.ui.text import Table, joined, text, visible
 
 MAX_EVENTS = 20
 MAX_DRONES = 10
@@ -24,25 +28,25 @@ def _f(x: float, digits: int = 3) -> str:
 def verdict_panel(r: RunAnalysis) -> Panel:
     """Clear / violated / no data, with the reasons."""
     if r.verdict == VERDICT_CLEAR:
-        text = Text.assemble(("CLEAR", "bold green"),
+        body = Text.assemble(("CLEAR", "bold green"),
                              f"  minimum separation {_f(r.separation.min_m)} m ≥ {r.min_separation_m:g} m, "
                              f"no drone outside the outer fence (closest {_f(r.fence.min_m)} m inside)")
         style = "green"
     elif r.verdict == VERDICT_NO_DATA:
-        text, style = Text.assemble(("NO DATA", "bold yellow"), "  the log holds no ticks"), "yellow"
+        body, style = Text.assemble(("NO DATA", "bold yellow"), "  the log holds no ticks"), "yellow"
     elif r.verdict == VERDICT_INCOMPLETE:
-        text = Text.assemble(("INCOMPLETE", "bold red"), "\n" + "\n".join(f"• {x}" for x in r.verdict_reasons))
+        body = Text.assemble(("INCOMPLETE", "bold red"), "\n" + "\n".join(f"• {visible(x)}" for x in r.verdict_reasons))
         style = "red"
     else:
-        text = Text.assemble(("VIOLATED", "bold red"), "\n" + "\n".join(f"• {x}" for x in r.verdict_reasons))
+        body = Text.assemble(("VIOLATED", "bold red"), "\n" + "\n".join(f"• {visible(x)}" for x in r.verdict_reasons))
         style = "red"
-    text.append("\n")
-    text.append("FLOWN" if r.flown else "NOT FLOWN: " + "; ".join(r.flown_reasons),
+    body.append("\n")
+    body.append("FLOWN" if r.flown else "NOT FLOWN: " + joined(r.flown_reasons, "; "),
                 style="bold green" if r.flown else "bold red")
     for note in r.notes:
-        text.append(f"\nnote: {note}", style="yellow")
-    title = f"{r.show_name} · {r.n_drones} drones · {r.n_ticks} ticks · {r.path}"
-    return Panel(text, title=title, border_style=style, expand=False)
+        body.append(f"\nnote: {visible(note)}", style="yellow")
+    title = text(f"{r.show_name} · {r.n_drones} drones · {r.n_ticks} ticks · {r.path}")
+    return Panel(body, title=title, border_style=style, expand=False)
 
 
 def key_figures_table(r: RunAnalysis) -> Table:
@@ -86,7 +90,7 @@ def events_table(r: RunAnalysis) -> Table | Text:
         t.add_column(c, justify="right" if c in ("value", "limit") else "left")
     for e in ev[:MAX_EVENTS]:
         style = "red" if e.kind.name in ("SEPARATION_VIOLATION", "FENCE_VIOLATION") else None
-        t.add_row(r.when(e.t_s), e.kind.name, ", ".join(r.name(i) for i in e.drones), _f(e.value), _f(e.limit),
+        t.add_row(r.when(e.t_s), e.kind.name, joined(r.name(i) for i in e.drones), _f(e.value), _f(e.limit),
                   e.message, style=style)
     return t
 
@@ -120,8 +124,8 @@ def landings_table(r: RunAnalysis) -> Table | Text:
     for c in ("drone", "end", "at", "x m", "y m", "why it came down"):
         t.add_column(c, justify="right" if c in ("x m", "y m") else "left")
     for x in order[:MAX_LANDINGS]:
-        t.add_row(Text(r.name(x.drone)), x.state, r.when(x.t_s) if math.isfinite(x.t_s) else "—",
-                  _f(x.xy_m[0], 2), _f(x.xy_m[1], 2), Text(x.cause), style=None if x.state == "landed" else "red")
+        t.add_row(r.name(x.drone), x.state, r.when(x.t_s) if math.isfinite(x.t_s) else "—",
+                  _f(x.xy_m[0], 2), _f(x.xy_m[1], 2), x.cause, style=None if x.state == "landed" else "red")
     return t
 
 
@@ -134,8 +138,8 @@ def parts_table(r: RunAnalysis) -> Table | None:
         t.add_column(c)
     for p in r.parts:
         state = ("whole" if p.whole else f"incomplete: {p.reason}") if p.status == "read" else f"{p.status}: {p.reason}"
-        t.add_row(Text(p.path), p.role if p.drone is None else f"agent {p.drone}", r.when(p.start_s),
-                  r.when(p.end_s), Text(state), style=None if p.whole else "yellow")
+        t.add_row(p.path, p.role if p.drone is None else f"agent {p.drone}", r.when(p.start_s),
+                  r.when(p.end_s), state, style=None if p.whole else "yellow")
     return t
 
 
@@ -158,5 +162,5 @@ def render_comparison(c: Comparison) -> RenderableType:
         delta = ("+" if math.isfinite(d) and d > 0 else "") + _f(d, digits)
         t.add_row(f"{row.label} [{row.unit}]", _f(row.a, digits), _f(row.b, digits),
                   Text(delta, style="red" if row.worse_in_b else ""))
-    notes = [Text(f"note: {n}", style="yellow") for n in c.notes]
+    notes = [text(f"note: {n}", style="yellow") for n in c.notes]
     return Group(t, *notes)

@@ -273,6 +273,7 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
     its limits and its agent reported it landed; 1 otherwise; 2 refused)."""
     from showctl.security import transport
     from showctl.security.keyring import check_bundle
+    from showctl.ui.text import text  # names, messages and paths shown as written
 
     if not cfg.force:
         from showctl.validate import validate_show
@@ -280,7 +281,7 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
         rep = validate_show(show)
         if not rep.clear:
             for f in rep.errors[:10]:
-                console.print(f"  [red]error[/] clearance: {f.message}", highlight=False)
+                console.print(text("  error", "red").append_text(text(f" clearance: {f.message}", newlines=True)))
             console.print("preflight FAILED (static clearance; --force skips it)")
             return 2
     names = show.drone_names
@@ -291,8 +292,7 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
     log_dir = Path(str(log_dir) + "-agents")
     taken = [log_dir / f"{name}.mcap" for name in names if (log_dir / f"{name}.mcap").exists()]
     if taken:
-        console.print(f"preflight FAILED: the agents' flight logs exist already ({taken[0]}, ...): give a new --log",
-                      highlight=False, markup=False)
+        console.print(text(f"preflight FAILED: the agents' flight logs exist already ({taken[0]}, ...): give a new --log"))
         return 2
     # refuse a network endpoint without keys before making any
     endpoint = resolve_endpoint(cfg.listen, cfg.key_dir) if cfg.key_dir is None else None
@@ -304,8 +304,8 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
         findings = check_bundle(keyring.bundle, names, tls, valid_for_s=cfg.start_in_s + show.duration_s / cfg.speedup + 600)
         if findings:
             for f in findings[:10]:
-                console.print(f"  error keys: {f}", highlight=False, markup=False)
-            console.print(f"preflight FAILED: the keys in {keyring.root} do not cover the show's drones", highlight=False)
+                console.print(text(f"  error keys: {f}"))
+            console.print(text(f"preflight FAILED: the keys in {keyring.root} do not cover the show's drones"))
             return 2
         return _run(show, cfg, console, keyring, agent_key_dirs, endpoint, full_hash, prefix, log_dir)
     finally:
@@ -370,8 +370,11 @@ def _run(show, cfg: ConductorConfig, console, keyring, agent_key_dirs, endpoint:
     files = []
     how = "mutual TLS + access control" if transport.is_tls(endpoint) else "no TLS (loopback)"
     keys = "ephemeral keys for this run" if keyring.ephemeral else f"keys {keyring.root}"
-    console.print(f"[bold]showctl fly --distributed[/] {show.name}: {n} agents over Zenoh at {endpoint} "
-                  f"(show {full_hash[:12]}, {how}, signed: {keys}); agent logs in {log_dir}", highlight=False)
+    from showctl.ui.text import text  # names and paths shown as written
+
+    console.print(text("showctl fly --distributed", "bold").append_text(text(
+        f" {show.name}: {n} agents over Zenoh at {endpoint} (show {full_hash[:12]}, {how}, signed: {keys}); "
+        f"agent logs in {log_dir}")))
     try:
         for i, name in enumerate(names):
             f = open(log_dir / f"{name}.log", "w")
@@ -396,11 +399,11 @@ def _run(show, cfg: ConductorConfig, console, keyring, agent_key_dirs, endpoint:
                 why = f"agents exited before the start: {', '.join(dead)}" if dead else \
                     f"agents not ready within {cfg.ready_timeout_s:.0f} s: " + \
                     ", ".join(names[i] for i in range(n) if not ready[i])
-                console.print(f"[red]preflight FAILED[/]: {why}", highlight=False)
+                console.print(text("preflight FAILED", "red").append_text(text(f": {why}")))
                 for name in dead[:3]:
                     tail = (log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()[-3:]
                     for line in tail:
-                        console.print(f"  {name}: {line}", highlight=False, markup=False)
+                        console.print(text(f"  {name}: {line}"))
                 return 2
             time.sleep(0.05)
         console.print(f"preflight passed: {n} agents ready (show hash and clock checked by each; every drone's "
@@ -601,15 +604,17 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, verifier,
     rej = verifier.n_rejected
     with agents.lock:
         by_agents = int(agents.rejected_by_agents.sum())
-    console.print(f"distributed show over at t = {t:.2f} s: landed {len(landed)}/{n}"
+    from showctl.ui.text import text  # names and paths shown as written
+
+    console.print(text(f"distributed show over at t = {t:.2f} s: landed {len(landed)}/{n}"
                   + (f"; LOST (check them!): {', '.join(names[i] for i in np.flatnonzero(lost))}" if lost.any() else "")
                   + f"; signed messages accepted {verifier.accepted}, rejected {rej}"
                   + (f" {verifier.rejections.by_reason()}" if rej else "")
-                  + f"; agents rejected {by_agents}; conductor deadline misses {misses}",
-                  highlight=False, markup=False, soft_wrap=True)  # one line: scripts and tests match it
-    console.print(verdict.text, highlight=False, markup=False, soft_wrap=True)
+                  + f"; agents rejected {by_agents}; conductor deadline misses {misses}"),
+                  soft_wrap=True)  # one line: scripts and tests match it
+    console.print(text(verdict.text, newlines=True), soft_wrap=True)
     if cfg.log_path is not None:
-        console.print(f"flight log: {cfg.log_path}", highlight=False)
+        console.print(text(f"flight log: {cfg.log_path}"), soft_wrap=True)
     return 0 if verdict.flown else 1
 
 

@@ -16,11 +16,11 @@ from typing import IO
 
 import numpy as np
 from rich.console import Console, Group
-from rich.table import Table
 from rich.text import Text
 
 from showctl.records import Active, DroneMode, LPStatus
 from showctl.runtime.fly import LiveTelemetry, LiveView
+from showctl.ui.text import Table, text, visible
 
 _ACTIVE_LETTERS = ((Active.PEER, "P"), (Active.FENCE, "F"), (Active.TILT, "T"), (Active.LIMIT, "L"), (Active.GATE, "G"), (Active.AVOID, "A"))
 _MODE_STYLE = {"SHOW": "green", "HOLD": "yellow", "LANDING": "cyan", "LANDED": "dim", "LOST": "bold red", "RELEASED": "bold magenta",
@@ -54,7 +54,8 @@ def _rows(view: LiveView):
 
 
 def status_line(view: LiveView) -> str:
-    """One plain line: clock, modes, worst figures (for non-terminals)."""
+    """One plain line: clock, modes, worst figures (for non-terminals); control characters of a
+    user string in it (the log alarm names a path) are written visibly."""
     rec = view.record
     if rec is None:
         return f"[{view.phase}]"
@@ -71,17 +72,18 @@ def status_line(view: LiveView) -> str:
     return (f"{clock_text(view)} | {view.phase} | {mode_s} | links {int(np.sum(link))}/{rec.n_drones} | "
             f"localized {int(np.sum(rec.localized))}/{rec.n_drones} | nearest {near_s} | "
             f"max err {np.nanmax(err) if np.isfinite(err).any() else float('nan'):.2f} m | LP max {solve}"
-            + (f" | LOG: {alarm}" if alarm else ""))
+            + (f" | LOG: {visible(alarm)}" if alarm else ""))
 
 
 def render(view: LiveView, max_rows: int = 60, n_events: int = 8):
-    """The dashboard as a rich renderable."""
-    head = Text(f"showctl fly — {view.show.name}   {clock_text(view)}   [{view.phase}]", style="bold")
+    """The dashboard as a rich renderable; names, events and the prompt are shown as written
+    (:mod:`showctl.ui.text`)."""
+    head = text(f"showctl fly — {view.show.name}   {clock_text(view)}   [{view.phase}]", style="bold")
     rec = view.record
     parts: list = [head]
     alarm = view.extra.get("log_alarm")
     if alarm:  # the flight log stopped or drops records: the crew must know while flying
-        parts.append(Text(f"LOG: {alarm}", style="bold red"))
+        parts.append(text(f"LOG: {alarm}", style="bold red"))
     if rec is not None:
         link, batt, judge, err = _rows(view)
         t = Table(box=None, pad_edge=False, header_style="bold")
@@ -109,9 +111,9 @@ def render(view: LiveView, max_rows: int = 60, n_events: int = 8):
     if evs:
         parts.append(Text("events", style="bold"))
         for e in evs:
-            parts.append(Text(f"  {e.t_s:7.2f} s  {e.kind.name.lower():<20} {e.message}"))
+            parts.append(text(f"  {e.t_s:7.2f} s  {e.kind.name.lower():<20} {e.message}"))
     if view.prompt:
-        parts.append(Text(view.prompt, style="reverse"))
+        parts.append(text(view.prompt, style="reverse"))
     return Group(*parts)
 
 
@@ -160,7 +162,7 @@ class Dashboard:
         view = self.telemetry.view()
         events = view.events
         for e in events[self._n_events:len(events)]:
-            self.console.print(f"event {e.t_s:8.2f} s {e.kind.name.lower()}: {e.message}", highlight=False,
+            self.console.print(visible(f"event {e.t_s:8.2f} s {e.kind.name.lower()}: {e.message}"), highlight=False,
                                markup=False, soft_wrap=True)
         self._n_events = len(events)
         self.console.print(status_line(view), highlight=False, markup=False, soft_wrap=True)

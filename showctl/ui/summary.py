@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 from rich.console import Group
-from rich.table import Table
 from rich.text import Text
 
 from showctl.runtime.summary import RunSummary
+from showctl.ui.text import Table, joined, visible
 
 
 def _f(x: float | None, fmt: str = ".3f") -> str:
@@ -16,17 +16,24 @@ def _f(x: float | None, fmt: str = ".3f") -> str:
     return format(x, fmt)
 
 
-def summary_renderable(s: RunSummary, title: str = "run summary", max_rows: int = 20) -> Group:
+def summary_renderable(s: RunSummary, title: str | Text = "run summary", max_rows: int = 20) -> Group:
+    """The summary tables of one run; every name in them is shown as written (:mod:`showctl.ui.text`).
+
+    Args:
+        s: the run's summary.
+        title: the main table's title (a str is a user string: the show's name is in it).
+        max_rows: most drones in the per-drone table (the worst first).
+    """
     verdict = Text("hard limits held", style="bold green") if s.hard_limits_ok else Text("HARD LIMIT BROKEN", style="bold red")
     main = Table(title=title, show_header=False)
     main.add_column("figure")
     main.add_column("value")
-    pair = "–".join(s.min_separation_pair) if s.min_separation_pair else "—"
+    pair = joined(s.min_separation_pair, "–") if s.min_separation_pair else "—"
     main.add_row("verdict", verdict)
     main.add_row("minimum separation", f"{_f(s.min_separation_m)} m at {_f(s.min_separation_t_s, '.2f')} s ({pair}); "
                  f"limit {s.min_separation_limit_m:.2f} m, d_safe {s.d_safe_m:.2f} m")
     main.add_row("worst d_safe violation (Δd)", f"{_f(s.d_safe_violation_m)} m")
-    where = f" by {s.fence_excursion_drone} at {_f(s.fence_excursion_t_s, '.2f')} s" if s.fence_excursion_drone else ""
+    where = f" by {visible(s.fence_excursion_drone)} at {_f(s.fence_excursion_t_s, '.2f')} s" if s.fence_excursion_drone else ""
     main.add_row("outer fence excursion", f"{_f(s.fence_excursion_m)} m{where}")
     main.add_row("inner fence excursion", f"{_f(s.inner_fence_excursion_m)} m")
     rms = np.asarray(s.tracking_rms_m)
