@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../showctl/data/show.schema.json
 # Fifty drones through a ring, a helix and a wall, with groups moving differently at once.
 # Every formation is spaced >= 1.5 m (d_safe = 1.1 m). The formation sequence is a palindrome
 # (homes -> ring -> helix -> wall -> helix -> ring -> homes): optimal assignments undo each other,

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../showctl/data/show.schema.json
 # Five-drone introduction of a dance show, timed to the music (120 BPM, 4/4, first beat at 0.5 s).
 # Formations are spaced >= 2 m (d_safe = 0.8 + 0.3 = 1.1 m). The formation sequence is a
 # palindrome (homes -> ring -> wall -> ring -> homes), so the optimal assignments undo each other

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../showctl/data/show.schema.json
 # The paper's safe-distance experiment (Fig. 6, Sec. V-C): two drones start 5 m apart and fly to
 # the same goal in the x-y plane at 2 m/s (the paper flew 1, 2 and 3 m/s; change `speed`), at
 # heights 1.25 m and 1.75 m so that a software fault cannot make them collide. The controller's

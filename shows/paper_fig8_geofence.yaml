@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../showctl/data/show.schema.json
 # The paper's geofence experiment (Fig. 8, Sec. V-D): one drone flies at 3 m/s towards a goal
 # 1 m beyond the controller's (inner) fence plane; the hard outer fence lies 0.5 m further out.
 # Outer fence x_max = 4.5 m, margin 1.5 m -> inner plane x = 3.0 m, goal x = 4.0 m.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../showctl/data/show.schema.json
 # Five hundred drones: a rotated carpet with a travelling wave, a flat spiral that turns once,
 # a helix, and back. Spacing >= 2 m everywhere (d_safe = 1.1 m). The formation sequence is a
 # palindrome (homes -> carpet -> spiral -> helix -> spiral -> carpet -> homes), so the optimal

@@ -16,14 +16,28 @@ from showctl.errors import ShowctlError
 
 
 @app.command()
-def schema() -> None:
-    """Print the JSON Schema of the show language (for editor completion and checking)."""
-    from showctl.dsl import ShowSpec
+def schema(
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Write the schema to this file (refused if it "
+                                       "exists, unless --overwrite) instead of printing it"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace --out if it exists"),
+) -> None:
+    """Print the JSON Schema of the show language (for editor completion and checking).
 
-    data = ShowSpec.model_json_schema()
-    data["$schema"] = "https://json-schema.org/draft/2020-12/schema"
-    data["title"] = "showctl show"
-    typer.echo(json.dumps(data, indent=2))
+    It is generated from the models the compiler loads shows with, and shipped as
+    showctl/data/show.schema.json; point a show at it with a first line
+    `# yaml-language-server: $schema=PATH` (the sample shows do).
+    """
+    from showctl.dsl.schema import schema_text
+    from showctl.outputs import OutputError, plan_output
+
+    if out is None:
+        typer.echo(schema_text(), nl=False)
+        return
+    try:
+        written = plan_output(out, overwrite=overwrite).write(schema_text())
+    except (OutputError, ShowctlError) as exc:
+        raise fail(exc) from None
+    typer.echo(f"wrote {written}")
 
 
 def _profile_file(profile: str | None) -> Path | None:

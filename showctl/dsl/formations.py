@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
+from pydantic_core import PydanticCustomError
 
-from showctl.dsl.base import Degrees, NonNegM, PositiveM, Strict, Vec3
+from showctl.dsl.base import Degrees, NonNegM, Pair, PositiveM, Strict, Triple, Vec3, bounded_int, exactly_one_of
 
 SHAPES = ("line", "grid", "circle", "helix", "spiral", "points", "csv")
 MAX_POINTS = 5_000
@@ -47,9 +48,9 @@ class GridShape(Strict):
     ``rows``/``cols`` default to a near-square grid holding all drones.
     """
 
-    rows: int | None = Field(default=None, ge=1, le=MAX_POINTS)
-    cols: int | None = Field(default=None, ge=1, le=MAX_POINTS)
-    spacing: PositiveM | tuple[PositiveM, PositiveM] = 2.0
+    rows: bounded_int(1, MAX_POINTS) | None = None  # type: ignore[valid-type]
+    cols: bounded_int(1, MAX_POINTS) | None = None  # type: ignore[valid-type]
+    spacing: PositiveM | Pair = 2.0
     """Distance between neighbours (m), one value or (along columns, along rows)."""
     plane: Literal["xy", "xz", "yz"] = "xy"
     """Plane the grid lies in: ``xy`` a carpet, ``xz`` a wall facing the audience."""
@@ -102,6 +103,8 @@ class RotationSpec(Strict):
 class FormationSpec(Strict):
     """A shape and where it is placed."""
 
+    model_config = ConfigDict(json_schema_extra=exactly_one_of(SHAPES))
+
     line: LineShape | None = None
     grid: GridShape | None = None
     circle: CircleShape | None = None
@@ -113,13 +116,14 @@ class FormationSpec(Strict):
     """Where the local origin goes in the world."""
     rotation: Degrees | RotationSpec = 0.0
     """Yaw in degrees, or ``{yaw, pitch, roll}`` (``roll: 90`` stands a circle upright)."""
-    scale: PositiveM | tuple[PositiveM, PositiveM, PositiveM] = 1.0
+    scale: PositiveM | Triple = 1.0
 
     @model_validator(mode="after")
     def _one_shape(self) -> FormationSpec:
         given = [s for s in SHAPES if getattr(self, s) is not None]
         if len(given) != 1:
-            raise ValueError(
+            raise PydanticCustomError(  # "exactly_one": the schema says it too (oneOf)
+                "exactly_one",
                 f"a formation needs exactly one shape of {', '.join(SHAPES)}; got "
                 + (", ".join(given) if given else "none")
             )

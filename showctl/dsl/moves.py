@@ -9,16 +9,17 @@ continuous position, velocity and acceleration.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import BeforeValidator, ConfigDict, Field, model_validator
+from pydantic_core import PydanticCustomError
 
-from showctl.dsl.base import Degrees, DurationValue, PositiveM, Strict, TimePointValue, Vec3
+from showctl.dsl.base import Degrees, DurationValue, PositiveM, Strict, TimePointValue, Vec3, bounded_int, exactly_one_of
 from showctl.dsl.formations import FormationSpec
 
 MOVES = ("takeoff", "goto", "hold", "orbit", "rotate", "wave", "path", "land", "parallel", "repeat")
 
-DroneRef = str | int
+DroneRef = str | bounded_int(0)
 """A drone by name or by 0-based index in the fleet."""
 GroupRef = str | list[DroneRef]
 """A group by name (from ``groups:``, or ``all``), or an explicit list of drones."""
@@ -57,6 +58,8 @@ class Takeoff(MoveBase):
 
 
 class Goto(MoveBase):
+    model_config = ConfigDict(json_schema_extra=exactly_one_of(("duration", "speed")))
+
     """Fly in a straight line to a formation, all drones on one common time profile.
 
     Timed either by ``duration`` (minimum-jerk profile: peak speed 1.875·D/T, peak acceleration
@@ -83,7 +86,7 @@ class Goto(MoveBase):
     @model_validator(mode="after")
     def _timing(self) -> Goto:
         if (self.duration is None) == (self.speed is None):
-            raise ValueError("goto needs exactly one of `duration` or `speed`")
+            raise PydanticCustomError("exactly_one", "goto needs exactly one of `duration` or `speed`")
         return self
 
 
@@ -91,6 +94,11 @@ class Hold(MoveBase):
     """Stay in place (``hold: 4 beats`` is short for ``hold: {duration: 4 beats}``)."""
 
     duration: DurationValue
+
+
+def _hold_short(value: Any) -> Any:
+    """``hold: 4 beats`` → ``{duration: 4 beats}``; the field's schema says both forms."""
+    return value if value is None or isinstance(value, (dict, Hold)) else {"duration": value}
 
 
 class Orbit(MoveBase):
@@ -162,18 +170,21 @@ class Branch(Strict):
 class Repeat(Strict):
     """Repeat a section."""
 
-    times: int = Field(ge=1, le=1000)
+    times: bounded_int(1, 1000)  # type: ignore[valid-type]
     do: list[Step] = Field(min_length=1, max_length=10_000)
 
 
 class Step(Strict):
     """One entry of a sequence: exactly one move key, optionally ``at``."""
 
+    model_config = ConfigDict(json_schema_extra=exactly_one_of(MOVES))
+
     at: TimePointValue | None = None
     """Start this step at a time point (``bar 17``, ``17:3``, ``32s``, or a cue name)."""
     takeoff: Takeoff | None = None
     goto: Goto | None = None
-    hold: Hold | None = None
+    hold: Annotated[Hold | None, BeforeValidator(_hold_short, json_schema_input_type=Hold | DurationValue | None)] = None
+    """A hold, or its duration alone (``hold: 4 beats``)."""
     orbit: Orbit | None = None
     rotate: Orbit | None = None
     wave: Wave | None = None
@@ -183,18 +194,12 @@ class Step(Strict):
     """Groups doing different things at the same time; a branch that ends early holds."""
     repeat: Repeat | None = None
 
-    @model_validator(mode="before")
-    @classmethod
-    def _short_forms(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "hold" in data and not isinstance(data["hold"], dict):
-            data = {**data, "hold": {"duration": data["hold"]}}
-        return data
-
     @model_validator(mode="after")
     def _one_move(self) -> Step:
         given = [m for m in MOVES if getattr(self, m) is not None]
         if len(given) != 1:
-            raise ValueError(
+            raise PydanticCustomError(  # "exactly_one": the schema says it too (oneOf)
+                "exactly_one",
                 "a step needs exactly one move of " + ", ".join(MOVES) + "; got "
                 + (", ".join(given) if given else "none")
             )

@@ -5,9 +5,22 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import ConfigDict, Field, PrivateAttr, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
 
-from showctl.dsl.base import Coord, DurationValue, NonNegM, PositiveM, Strict, TimePointValue, Vec3
+from showctl.dsl.base import (
+    Coord,
+    Int,
+    NonNegM,
+    OffsetValue,
+    PositiveM,
+    Strict,
+    TimePointValue,
+    Triple,
+    Vec3,
+    bounded_int,
+    exactly_one_of,
+)
 from showctl.dsl.formations import FormationSpec
 from showctl.dsl.moves import DroneRef, Step
 from showctl.dsl.timing import TimingError
@@ -24,16 +37,9 @@ class MusicSpec(Strict):
     """Musical time: ``{bpm, beats_per_bar, offset}``; offset = time of the first beat."""
 
     bpm: float = Field(gt=0, le=1000)
-    beats_per_bar: int = Field(default=4, ge=1, le=64)
-    offset: DurationValue = Field(default_factory=lambda: _zero())
+    beats_per_bar: Int = Field(default=4, ge=1, le=64)
+    offset: OffsetValue = Field(default_factory=lambda: _zero())
     """Time of bar 1, beat 1 after the music starts (seconds; the sequence starts there)."""
-
-    @field_validator("offset")
-    @classmethod
-    def _offset_seconds(cls, v):  # type: ignore[no-untyped-def]
-        if v.unit != "s" or not (0 <= v.value <= 3600):
-            raise ValueError("offset must be a time in seconds between 0 and 3600, e.g. `0.5s`")
-        return v
 
     def to_music(self) -> Music:
         return Music(bpm=self.bpm, beats_per_bar=self.beats_per_bar, offset_s=self.offset.value)
@@ -63,7 +69,7 @@ class StageSpec(Strict):
     inflation: NonNegM = 0.3
     """Added for the controller: d_safe = min_separation + inflation (m)."""
     safety_model: Literal["velocity", "position"] = "velocity"
-    a_max: PositiveM | tuple[PositiveM, PositiveM, PositiveM] = 0.2
+    a_max: PositiveM | Triple = 0.2
     """a_max of the velocity-level constraint (m/s², eq. 10), one value or per axis."""
     peer_model: Literal["static", "relative", "reciprocal"] | None = None
     """How the controllers use the velocities the drones share: ``static`` = the paper (positions
@@ -114,19 +120,21 @@ class StageSpec(Strict):
 class GroupRange(Strict):
     """Drones by index: ``range(start, stop, step)`` (stop exclusive, default: the fleet size)."""
 
-    start: int = Field(default=0, ge=0, le=MAX_DRONES)
-    stop: int | None = Field(default=None, ge=0, le=MAX_DRONES)
-    step: int = Field(default=1, ge=1, le=MAX_DRONES)
+    start: Int = Field(default=0, ge=0, le=MAX_DRONES)
+    stop: bounded_int(0, MAX_DRONES) | None = None  # type: ignore[valid-type]
+    step: Int = Field(default=1, ge=1, le=MAX_DRONES)
 
 
 class FleetSpec(Strict):
     """The drones: how many or their names, the platform, and the homes."""
 
+    model_config = ConfigDict(json_schema_extra={"anyOf": exactly_one_of(("count", "names"))["oneOf"]})
+
     platform: str = Field(default="bebop2", min_length=1, max_length=4096)
     """A built-in profile name or a profile YAML path."""
     overrides: dict[str, float | int | bool | str] = Field(default_factory=dict)
     """Profile fields replaced for this show, e.g. ``{max_horizontal_speed_mps: 3.0}``."""
-    count: int | None = Field(default=None, ge=1, le=MAX_DRONES)
+    count: bounded_int(1, MAX_DRONES) | None = None  # type: ignore[valid-type]
     names: DroneNames | None = Field(default=None, min_length=1, max_length=MAX_DRONES)
     home: FormationSpec | list[Vec3] | None = None
     """Ground positions: a formation or a list (z must be the stage's ground). Default: a grid
@@ -137,7 +145,7 @@ class FleetSpec(Strict):
     @model_validator(mode="after")
     def _count(self) -> FleetSpec:
         if self.count is None and self.names is None:
-            raise ValueError("the fleet needs `count` or `names`")
+            raise PydanticCustomError("count_or_names", "the fleet needs `count` or `names`")  # the schema says it (anyOf)
         if self.names is not None:
             if self.count is not None and self.count != len(self.names):
                 raise ValueError(f"count {self.count} differs from the {len(self.names)} names")
@@ -169,10 +177,13 @@ class ShowSpec(Strict):
     music: MusicSpec | None = None
     stage: StageSpec
     fleet: FleetSpec
-    groups: dict[GroupName, list[DroneRef] | GroupRange] = Field(default_factory=dict)
+    groups: dict[GroupName, list[DroneRef] | GroupRange] = Field(
+        default_factory=dict, json_schema_extra={"propertyNames": {"not": {"const": "all"}}})
     """Named subsets of drones: a list of names or 0-based indices, or ``{start, stop, step}``
     over indices (``{start: 0, step: 2}`` = every other drone); ``all`` is predefined."""
-    formations: dict[FormationName, FormationSpec] = Field(default_factory=dict)
+    formations: dict[FormationName, FormationSpec] = Field(
+        default_factory=dict, json_schema_extra={"propertyNames": {"not": {"const": "home"}}})
+    """Named formations (``home`` is built in: the fleet's homes)."""
     cues: dict[CueName, TimePointValue] = Field(default_factory=dict)
     """Named time points that ``at:`` may refer to."""
     start: TimePointValue | None = None
@@ -192,9 +203,9 @@ class ShowSpec(Strict):
     @model_validator(mode="after")
     def _names(self) -> ShowSpec:
         if "home" in self.formations:
-            raise ValueError("`home` is a built-in formation name (the fleet's homes); rename yours")
+            raise PydanticCustomError("reserved_name", "`home` is a built-in formation name (the fleet's homes); rename yours")
         if "all" in self.groups:
-            raise ValueError("`all` is a built-in group name; rename yours")
+            raise PydanticCustomError("reserved_name", "`all` is a built-in group name; rename yours")
         return self
 
     def start_s(self) -> float:

@@ -17,10 +17,12 @@ from dataclasses import dataclass
 
 from showctl.stage import Music
 
-_DURATION_RE = re.compile(
-    r"^\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?)\s*"
-    r"(s|sec|secs|seconds?|ms|beats?|bars?)?\s*$"
-)
+NUMBER_PATTERN = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+"""A decimal number as a duration writes it (ASCII digits only, as JSON Schema's ECMA regex reads them)."""
+UNIT_PATTERN = r"s|sec|secs|seconds?|ms|beats?|bars?"
+"""The units a duration may name."""
+SECONDS_UNIT_PATTERN = r"s|sec|secs|seconds?|ms"
+_DURATION_RE = re.compile(rf"^[ \t]*({NUMBER_PATTERN})[ \t]*({UNIT_PATTERN})?[ \t]*$")
 _BAR_RE = re.compile(r"^\s*bar\s+(\d+(?:\.\d*)?)\s*$")
 _BAR_BEAT_RE = re.compile(r"^\s*(\d+)\s*:\s*(\d+(?:\.\d*)?)\s*$")
 
@@ -62,7 +64,7 @@ def parse_duration(value: object) -> Duration:
     if isinstance(value, (int, float)):
         number, unit = float(value), "s"
     elif isinstance(value, str):
-        m = _DURATION_RE.match(value)
+        m = _DURATION_RE.fullmatch(value)  # fullmatch: `$` alone would allow a trailing newline
         if not m:
             raise TimingError(f"{value!r} is not a duration; {UNITS_HELP}")
         number = float(m.group(1))

@@ -39,7 +39,7 @@ durations = st.one_of(
     st.integers(50, 9000).map(lambda x: f"{x}ms"),
     st.integers(4, 24).map(lambda x: f"{x} beats"),
     _num(0.25, 4.0).map(lambda x: f"{x} bars"),
-    st.sampled_from([0, "0s", "1 beat", "1 bar", 1e-4, "0.5ms", 3600, 0.05]),  # edges the schema accepts
+    st.sampled_from([0, "0s", "1 beat", "1 bar", 1e-4, "0.5ms", 3600, 0.05]),  # edges: zero (refused), under 1 ms
 )
 yaws = st.one_of(st.none(), st.sampled_from(["keep", "fixed", "face_center", "face_travel"]), _num(-720, 720),
                  st.fixed_dictionaries({"mode": st.sampled_from(["fixed", "face_center", "face_travel", "keep"])},
