@@ -42,7 +42,7 @@ from showctl.formats.refit import KinematicBounds, refit
 from showctl.outputs import OutputError, write_atomic
 from showctl.trajectory import AXES, Trajectory, TrajectorySet, derivative_coeffs
 
-__all__ = ["read_crazyswarm", "write_crazyswarm", "crazyswarm_export", "crazyswarm_pieces", "format_crazyswarm_csv",
+__all__ = ["read_crazyswarm", "read_crazyswarm_export", "write_crazyswarm", "crazyswarm_export", "crazyswarm_pieces", "format_crazyswarm_csv",
            "read_sidecar", "CrazyswarmExport", "CrazyflieMemoryError", "RefitNotClearError", "HEADER",
            "SIDECAR_NAME", "MAX_PIECES_CRAZYFLIE"]
 
@@ -413,6 +413,30 @@ def read_sidecar(path: str | Path) -> dict[str, Any]:
     if not isinstance(doc, dict) or doc.get("format") != SIDECAR_FORMAT:
         raise ShowError("not a showctl Crazyswarm sidecar", file=str(p))
     return doc
+
+
+def read_crazyswarm_export(folder: str | Path) -> dict[str, Trajectory]:
+    """A folder showctl exported: each drone's CSV read back in show time (the sidecar's origin
+    added), by drone name.
+
+    Raises:
+        ShowError: no sidecar, or a CSV it names cannot be read.
+    """
+    folder = Path(folder)
+    doc = read_sidecar(folder)
+    try:
+        t0 = float(doc["time_origin"]["show_time_s"])
+        entries = [(str(d["name"]), str(d["file"])) for d in doc["drones"]]
+    except (KeyError, TypeError, ValueError):
+        raise ShowError("the sidecar lacks the time origin or the drones", file=str(folder / SIDECAR_NAME),
+                        hint="export the show again with showctl compile --export crazyswarm") from None
+    out = {}
+    for name, f in entries:
+        if Path(f).name != f:
+            raise ShowError(f"the sidecar names a file outside the folder: {f!r}", file=str(folder / SIDECAR_NAME))
+        traj = read_crazyswarm(folder / f)
+        out[name] = Trajectory(traj.breaks_s + t0, traj.coeffs)
+    return out
 
 
 # --- import --------------------------------------------------------------------------------

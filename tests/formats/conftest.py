@@ -124,3 +124,11 @@ def intro_5() -> CompiledShow:
     from showctl.choreo import load_show
 
     return load_show(SHOWS / "intro_5.yaml")
+
+
+@pytest.fixture(scope="session")
+def intro_5_export(intro_5):
+    """intro_5's default Crazyswarm export (refitted to ≤ 31 pieces and validated again)."""
+    from showctl.formats.crazyswarm import crazyswarm_export
+
+    return crazyswarm_export(intro_5)

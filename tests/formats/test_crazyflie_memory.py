@@ -66,11 +66,6 @@ def _check_fits(show, export) -> tuple[int, float]:
     return int(export.piece_counts.max()), worst
 
 
-@pytest.fixture(scope="module")
-def intro_5_export(intro_5):
-    return crazyswarm_export(intro_5)
-
-
 def test_intro_5_fits_31_pieces_within_2cm_and_validates_clear(intro_5, intro_5_export, tmp_path):
     assert max(t.n_pieces for t in intro_5.trajectories.trajectories) == 71  # what would not fit
     export = intro_5_export

@@ -1,0 +1,86 @@
+"""Every export, read back: the same positions at the same show times, within each format's
+resolution and 1 ms (issue 17 items 2 and 3).
+
+Resolutions: ``.showc`` exact; ``.skyc`` 1 mm (cubic resampling within 0.25 mm, positions written
+to the micrometre); Crazyswarm exact copies 1e-9 m, refits the 2 cm tolerance (float32 evaluation
+included). "Within 1 ms": a position may differ by the resolution plus what 1 ms of motion covers,
+and each drone's take-off starts at the same millisecond.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from showctl.compiled import CompiledShow
+from showctl.formats.crazyswarm import crazyswarm_export, read_crazyswarm_export, read_sidecar, write_crazyswarm
+from showctl.formats.skyc import read_skyc, write_skyc
+
+from .conftest import SAMPLE_SHOWS
+
+STEP_S = 0.01  # read back every 10 ms
+TIME_S = 1e-3
+
+
+def _positions(trajs, t_s: np.ndarray) -> np.ndarray:
+    """(T, N, 3) from a list of trajectories."""
+    return np.stack([tr.evaluate(t_s)[:, :3] for tr in trajs], axis=1)
+
+
+def _check(show: CompiledShow, back: np.ndarray, t_s: np.ndarray, resolution_m: float, what: str) -> float:
+    ref = show.trajectories.evaluate(t_s)[..., :3]
+    speed = np.linalg.norm(show.trajectories.evaluate(t_s, 1)[..., :3], axis=-1)
+    err = np.linalg.norm(back - ref, axis=-1)
+    assert np.all(err <= resolution_m + speed * TIME_S + 1e-9), f"{what}: {err.max():.6f} m"
+    # the same millisecond for every take-off (z 1 cm above the home)
+    for i in range(show.n_drones):
+        up_ref = t_s[np.argmax(ref[:, i, 2] > show.homes_m[i, 2] + 0.01)]
+        up = t_s[np.argmax(back[:, i, 2] > show.homes_m[i, 2] + 0.01)]
+        assert abs(up - up_ref) <= TIME_S + 1e-9, f"{what}: drone {i} takes off at {up} s, not {up_ref} s"
+    return float(err.max())
+
+
+def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit=None) -> dict[str, float]:
+    """Export ``show`` every way (``refit``: its default Crazyswarm export, when already made) and
+    check each read-back; the worst error per format."""
+    t0 = 0.0 if time_origin is None else (show.start_s if time_origin == "start" else float(time_origin))
+    t = np.arange(t0, show.end_s + 0.5, STEP_S)
+    out = {}
+    again = CompiledShow.load(show.save(tmp / "s.showc"))
+    out["showc"] = _check(show, again.trajectories.evaluate(t)[..., :3], t, 1e-12, "showc")
+    back = read_skyc(write_skyc(show, tmp / "s.skyc", time_origin=time_origin), profile=show.profile)
+    # the file's clock starts at the origin: its time t is show time t0 + t
+    out["skyc"] = _check(show, back.trajectories.evaluate(t - t0)[..., :3], t, 1e-3, "skyc")
+    assert back.metadata["skyc_time_origin"]["show_time_s"] == t0 and back.metadata["skyc_frame"] == "stage"
+    if crazyswarm:
+        for name, options, res in (("crazyswarm", {}, 0.02), ("crazyswarm exact", {"max_pieces": 10**6}, 1e-9)):
+            folder = tmp / name.replace(" ", "_")
+            export = refit if (refit is not None and not options) else \
+                crazyswarm_export(show, time_origin=time_origin, **options)
+            write_crazyswarm(show, folder, export=export)
+            assert read_sidecar(folder)["time_origin"]["show_time_s"] == t0
+            trajs = read_crazyswarm_export(folder)
+            assert list(trajs) == list(show.drone_names)
+            out[name] = _check(show, _positions(list(trajs.values()), t), t, res, name)
+    return out
+
+
+def test_intro_5_round_trips_every_way(intro_5, intro_5_export, tmp_path):
+    errs = _every_way(intro_5, tmp_path, refit=intro_5_export)
+    assert errs["showc"] == 0.0 and errs["skyc"] < 1e-3 and errs["crazyswarm exact"] < 1e-9
+    assert 0 < errs["crazyswarm"] <= 0.02
+
+
+def test_an_explicit_time_origin_moves_every_files_zero(intro_5, tmp_path):
+    _every_way(intro_5, tmp_path, time_origin="start", crazyswarm=False)
+    export = crazyswarm_export(intro_5, time_origin="start", max_pieces=10**6)
+    assert export.durations_s[0].sum() == pytest.approx(intro_5.end_s - 0.5)  # no leading hold: t = 0 is the first beat
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", SAMPLE_SHOWS, ids=lambda p: p.stem)
+def test_every_sample_show_round_trips_every_way(path, tmp_path):
+    from showctl.choreo import load_show
+
+    show = load_show(path)
+    _every_way(show, tmp_path)
