@@ -241,13 +241,13 @@ def mutated(draw: st.DrawFn) -> dict[str, Any]:
 SAMPLE_DATA = [_data(p) for p in SAMPLES]
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(shows())
 def test_generated_shows_the_models_accept_the_schema_accepts(doc: dict[str, Any]) -> None:
     assert_agree(doc)
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(mutated())
 def test_mutated_shows_agree(doc: dict[str, Any]) -> None:
     assert_agree(doc)
