@@ -116,15 +116,18 @@ def free_udp_base(n: int, host: str = "127.0.0.1") -> int:
 
 
 def bench_fly_fleet(show_path: Path, duration_s: float = 20.0, rate_hz: float = 40.0, backend: str = "vertex",
-                    faults: str = "ideal", seed: int = 0, workdir: Path | None = None) -> dict:
+                    faults: str = "ideal", seed: int = 0, workdir: Path | None = None, io: str = "process") -> dict:
     """Fly ``show_path`` on the simulator, then on virtual MAVLink drones in their own process.
 
+    ``io``: where the MAVLink links live, ``process`` (the default of FLEET.yaml) or ``thread``.
+
     Returns:
-        ``{"show", "rate_hz", "duration_s", "sim": row, "mavlink": row, "p99_ratio"}`` (rows as
+        ``{"show", "rate_hz", "duration_s", "io", "sim": row, "mavlink": row, "p99_ratio"}`` (rows as
         :class:`FlyBenchRow` dicts; ``p99_ratio`` = MAVLink tick p99 / SimFleet tick p99).
     """
     from showctl.choreo import load_show
     from showctl.fleet.mavlink import MavlinkFleet
+    from showctl.fleet.mavlink_process import MavlinkFleetProcess, open_mavlink_fleet
     from showctl.runtime.fly import virtual_fleet
 
     show = load_show(show_path)
@@ -147,7 +150,8 @@ def bench_fly_fleet(show_path: Path, duration_s: float = 20.0, rate_hz: float = 
     try:
         if not _wait_for(fleet_file.exists, 30.0):
             raise RuntimeError(f"the virtual drones did not start (see {work / 'server.log'})")
-        fleet = MavlinkFleet.from_file(fleet_file)
+        fleet = open_mavlink_fleet(fleet_file) if io == "file" else (
+            MavlinkFleetProcess(fleet_file) if io == "process" else MavlinkFleet.from_file(fleet_file))
         try:
             fleet.connect(timeout_s=30.0)
             fleet.prepare_show()
@@ -164,5 +168,5 @@ def bench_fly_fleet(show_path: Path, duration_s: float = 20.0, rate_hz: float = 
             server.kill()
             server.wait(5)
     ratio = mav.tick_p99_ms / sim.tick_p99_ms if sim.tick_p99_ms > 0 else float("nan")
-    return {"show": show.name, "rate_hz": rate_hz, "duration_s": duration_s, "sim": sim.as_dict(),
+    return {"show": show.name, "rate_hz": rate_hz, "duration_s": duration_s, "io": io, "sim": sim.as_dict(),
             "mavlink": mav.as_dict(), "p99_ratio": float(np.round(ratio, 3))}

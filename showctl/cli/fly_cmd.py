@@ -56,7 +56,9 @@ def _load_fleet(fleet_path: Path, clock):
     except ImportError as exc:
         raise FleetError(f"the MAVLink fleet backend is not available ({exc})",
                          hint="install pymavlink (pip install pymavlink), or fly virtual drones without --fleet") from None
-    fleet = mavlink.MavlinkFleet.from_file(fleet_path, clock=clock)
+    from showctl.fleet.mavlink_process import open_mavlink_fleet
+
+    fleet = open_mavlink_fleet(fleet_path, clock=clock)  # FLEET.yaml `io:` (default: links in their own process)
     connect = getattr(fleet, "connect", None)
     if callable(connect):
         try:
@@ -181,8 +183,8 @@ def fly(
                                     text(f"{show.name}: {show.n_drones} drones, {show.duration_s:.1f} s, {kind}")))
         for f in report.findings:
             style = "red" if f.severity == "error" else "yellow"
-            console.print(Text.assemble("  ", (f.severity, style), " ", text(f"{f.check}: {f.message}", newlines=True)))
-        console.print(text(report.summary_line(), newlines=True))
+            console.print(Text.assemble("  ", (f.severity, style), " ", text(f"{f.check}: {f.message}")))
+        console.print(text(report.summary_line()))
         if not report.ok:
             fleet.close()
             raise typer.Exit(2)
@@ -261,7 +263,7 @@ def fly(
                        + (f"; released to their autopilots: {joined(result.released)}" if result.released else "")
                        + (f"; STILL ARMED: {joined(result.left_armed)}" if result.left_armed else "")), soft_wrap=True)
     verdict = result.verdict
-    console.print(text(verdict.text, style="bold green" if verdict.flown else "bold red", newlines=True), soft_wrap=True)
+    console.print(text(verdict.text, style="bold green" if verdict.flown else "bold red"), soft_wrap=True)
     console.print(f"control loop work per tick: p50 {result.tick_p50_ms:.2f} ms, p99 {result.tick_p99_ms:.2f} ms, "
                   f"max {result.tick_max_ms:.2f} ms (period {1e3 / rate:.1f} ms)", highlight=False)
     h = result.log_health
@@ -335,7 +337,7 @@ def agent(
         cfg = AgentConfig(drone=drone, connect=list(connect or []), listen=list(listen or []), faults=faults,
                           seed=seed, speedup=speedup, max_clock_offset_s=max_offset, backend=backend,
                           settle_timeout_s=settle_timeout, wait_s=wait, key_dir=key_dir, log_path=log)
-        code = run_agent(show, cfg, log=lambda m: print(visible(m, newlines=True), file=sys.stderr, flush=True))
+        code = run_agent(show, cfg, log=lambda m: print(visible(m), file=sys.stderr, flush=True))
     except ShowctlError as exc:
         raise fail(exc) from None
     raise typer.Exit(code)

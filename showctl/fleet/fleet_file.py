@@ -4,6 +4,7 @@ Example::
 
     backend: mavlink
     heartbeat_timeout_s: 3.0
+    io: process                       # process (default) | thread: where the links live
     drones:
       - name: d00
         connection: udpout:127.0.0.1:14560
@@ -125,6 +126,11 @@ class FleetFile(BaseModel):
     signing: SigningSpec | None = None
     """MAVLink 2 signing: showctl signs every frame and refuses unsigned ones. Without it anyone
     who reaches a vehicle's link can command it (preflight says so)."""
+    io: Literal["process", "thread"] = "process"
+    """Where the links live: ``process`` (default) — a child process owns the sockets, the parser
+    and the trackers (:mod:`showctl.fleet.mavlink_process`; parsing 3,000 messages/s from 50
+    vehicles stays off the control loop's interpreter lock); ``thread`` — threads of the control
+    process (fewer processes; fine for a few vehicles)."""
     drones: tuple[DroneLink, ...] = Field(min_length=1)
     """The vehicles, in fleet order."""
 
