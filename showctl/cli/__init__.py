@@ -32,10 +32,17 @@ err_console = Console(stderr=True)
 def fail(exc: ShowctlError) -> typer.Exit:
     """Print a typed error the way a crew should see it and return the Exit to raise."""
     # the message is shown as written: a name with "[/]" in it is not rich markup, and its
-    # control characters are written visibly (showctl.ui.text)
+    # control characters (a newline too) are written visibly (showctl.ui.text); the hint on its own line
     from showctl.ui.text import text
 
-    err_console.print(Text.assemble(("error:", "bold red"), " ", text(f"{exc.__class__.__name__}: {exc}", newlines=True)))
+    body, hint = str(exc), getattr(exc, "hint", None)
+    tail = f"\n  hint: {hint}" if hint else ""
+    if tail and body.endswith(tail):
+        body = body[: -len(tail)]
+    else:
+        tail = ""
+    msg = Text.assemble(("error:", "bold red"), " ", text(f"{exc.__class__.__name__}: {body}"))
+    err_console.print(msg.append("\n  hint: ").append_text(text(hint)) if tail else msg)
     return typer.Exit(exc.exit_code)
 
 

@@ -120,7 +120,7 @@ def simulate(
         print(json.dumps(out, indent=2))
     else:
         console.print(summary_renderable(s, title=f"simulate {show.name} — faults {faults}, seed {seed}"))
-        console.print(text(verdict.text, style="bold green" if verdict.flown else "bold red", newlines=True), soft_wrap=True)
+        console.print(text(verdict.text, style="bold green" if verdict.flown else "bold red"), soft_wrap=True)
         if res.log_path is not None:
             console.print(text(f"flight log: {res.log_path}"), soft_wrap=True)
     if not verdict.flown:

@@ -184,7 +184,7 @@ def render_report(report: Any, console: Console, limit: int | None = 40) -> None
         peaks.add_row(p.kind, value, "" if p.limit is None else f"{p.limit:.3f}",
                       "" if p.t_s is None else f"{p.t_s:.2f}", ", ".join(p.drones[:2]), p.note)
     if report.not_checked:
-        console.print(Text.assemble(("not checked:", "yellow"), " ", text(", ".join(report.not_checked), newlines=True)))
+        console.print(Text.assemble(("not checked:", "yellow"), " ", text(", ".join(report.not_checked))))
     console.print(peaks)
     if report.findings:
         _render_findings(report, console, limit)
@@ -214,8 +214,8 @@ def _render_findings(report: Any, console: Console, limit: int | None) -> None:
     if limit is not None and len(report.findings) > limit:
         console.print(f"… {len(report.findings) - limit} more (use --all or --json)", markup=False, highlight=False)
     for f in report.errors[:10]:
-        console.print(Text.assemble(("•", "red"), " ", text(f.message + (f"\n  hint: {f.hint}" if f.hint else ""),
-                                                             newlines=True)))
+        line = Text.assemble(("•", "red"), " ", text(f.message))
+        console.print(line.append("\n  hint: ").append_text(text(f.hint)) if f.hint else line)
 
 
 def _render_rehearsal(r: dict, console: Console) -> None:

@@ -281,7 +281,7 @@ def run_conductor(show: CompiledShow, cfg: ConductorConfig, console) -> int:
         rep = validate_show(show)
         if not rep.clear:
             for f in rep.errors[:10]:
-                console.print(text("  error", "red").append_text(text(f" clearance: {f.message}", newlines=True)))
+                console.print(text("  error", "red").append_text(text(f" clearance: {f.message}")))
             console.print("preflight FAILED (static clearance; --force skips it)")
             return 2
     names = show.drone_names
@@ -612,7 +612,7 @@ def _loop(show, cfg: ConductorConfig, console, clock, agents: _Agents, verifier,
                   + (f" {verifier.rejections.by_reason()}" if rej else "")
                   + f"; agents rejected {by_agents}; conductor deadline misses {misses}"),
                   soft_wrap=True)  # one line: scripts and tests match it
-    console.print(text(verdict.text, newlines=True), soft_wrap=True)
+    console.print(text(verdict.text), soft_wrap=True)
     if cfg.log_path is not None:
         console.print(text(f"flight log: {cfg.log_path}"), soft_wrap=True)
     return 0 if verdict.flown else 1

@@ -162,10 +162,9 @@ class Dashboard:
         view = self.telemetry.view()
         events = view.events
         for e in events[self._n_events:len(events)]:
-            self.console.print(visible(f"event {e.t_s:8.2f} s {e.kind.name.lower()}: {e.message}"), highlight=False,
-                               markup=False, soft_wrap=True)
+            self.console.print(text(f"event {e.t_s:8.2f} s {e.kind.name.lower()}: {e.message}"), soft_wrap=True)
         self._n_events = len(events)
-        self.console.print(status_line(view), highlight=False, markup=False, soft_wrap=True)
+        self.console.print(text(status_line(view)), soft_wrap=True)
         self.frames += 1
 
     def _plain(self) -> None:
