@@ -3,8 +3,9 @@
 The one rule: a user string (a name, a path, a preset, a message quoting them; see
 :mod:`showctl.names`) never becomes markup and never carries a control character to the terminal
 or the page. In rich that means a :class:`~rich.text.Text` (never parsed as markup) holding
-:func:`~showctl.names.visible` text — :func:`text` makes one, :func:`cells` turns a row's strings
-into them; a Panel or Table title, a rule and a progress description take a ``Text`` too. A user
+:func:`~showctl.names.visible` text — :func:`text` makes one, :func:`cells` turns a row's values
+into them, and this module's :class:`Table` does so with every str it is given (title, caption,
+headers, cells); a Panel title, a rule and a progress description take a ``Text`` too. A user
 string is never formatted into a markup string: :func:`rich.markup.escape` cannot be made safe for
 every context (a name ending in backslashes swallows the closing tag after it or shows doubled
 backslashes, depending on what follows). In HTML, :func:`html` is :func:`html.escape` (quotes
@@ -13,6 +14,7 @@ included, so it is safe in attributes) of the visible text.
 
 from __future__ import annotations
 
+import dataclasses
 import html as _html
 from collections.abc import Iterable
 from typing import Any
@@ -64,14 +66,18 @@ class Table(_rich_table.Table):
     never from markup in a str)."""
 
     def __init__(self, *headers: Any, title: Any = None, caption: Any = None, **kwargs: Any) -> None:
-        super().__init__(*cells(*headers), title=_opt(title), caption=_opt(caption), **kwargs)
+        # a str header comes back through add_column; a Column's own header and footer are made safe here
+        super().__init__(*(dataclasses.replace(h, header=_opt(h.header), footer=_opt(h.footer))
+                           if isinstance(h, _rich_table.Column) else h for h in headers),
+                         title=_opt(title), caption=_opt(caption), **kwargs)
 
     def add_column(self, header: Any = "", footer: Any = "", **kwargs: Any) -> None:
-        super().add_column(*cells(header, footer), **kwargs)
+        super().add_column(_opt(header), _opt(footer), **kwargs)
 
     def add_row(self, *renderables: Any, **kwargs: Any) -> None:
         super().add_row(*cells(*renderables), **kwargs)
 
 
 def _opt(value: Any) -> Any:
+    """A str as :func:`text`; a Text, a Column or None as given."""
     return text(value) if isinstance(value, str) else value

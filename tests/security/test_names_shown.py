@@ -24,6 +24,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rich.console import Console
+from rich.table import Column
 from typer.testing import CliRunner
 
 from showctl.names import CONTROL, check_name, check_unique, visible
@@ -100,13 +101,13 @@ def test_the_language_rule() -> None:
 @FAST
 @given(names, st.sampled_from(["", "bold red", "green"]))
 def test_text_and_the_table_never_read_markup(name: str, style: str) -> None:
-    t = Table(title=f"t {name}", caption=name)
+    t = Table(Column(name), name, title=f"t {name}", caption=name)
     t.add_column(name)
     t.add_column("n", justify="right")
-    t.add_row(name, 3)
-    t.add_row(*cells(text(name, style), None))
+    t.add_row(name, name, name, 3)
+    t.add_row(*cells(text(name, style), None, None, 4.5))
     out = rendered(t)
-    assert out.count(visible(name)) >= 4
+    assert out.count(visible(name)) >= 8
 
 
 @FAST
