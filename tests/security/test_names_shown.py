@@ -400,3 +400,21 @@ def test_fly_of_a_show_whose_names_are_markup_ends_with_its_summary(tmp_path: Pa
     assert r.exit_code in (0, 1), r.output  # 1: a late tick on a loaded machine may cost the tracking bound
     assert "fly [bold]pair[/] $x$ \\" in r.output and "landed 2/2" in r.output
     assert "([/]–[link=file:///etc/passwd]y[/link])" in r.output
+
+
+# ---------------------------------------------------------------- the rule kept
+
+
+RICH_TABLE_ALLOWED = {
+    "cli/bench_lp.py", "cli/bench_safety.py", "cli/bench_security.py", "cli/bench_swarm.py",  # figures only
+    "cli/compile_cmd.py",  # its summary table's title holds the show's name: to move to showctl.ui.text.Table
+}
+
+
+def test_tables_that_show_user_strings_are_the_safe_table() -> None:
+    """A rich Table reads every str cell and title as markup: showctl's renderers build
+    showctl.ui.text.Table instead (the benchmarks' tables hold figures only)."""
+    root = Path(__file__).resolve().parents[2] / "showctl"
+    direct = {str(p.relative_to(root)) for p in root.rglob("*.py")
+              if re.search(r"^\s*from rich\.table import .*\bTable\b", p.read_text(), re.M)}
+    assert direct <= RICH_TABLE_ALLOWED, sorted(direct - RICH_TABLE_ALLOWED)
