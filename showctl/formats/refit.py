@@ -121,7 +121,7 @@ class KinematicBounds:
     yaw_rate_radps: float = math.inf
 
     @staticmethod
-    def for_show(trajectories: Any, profile: Any, share: float = 0.998, step_s: float = CHECK_STEP_S) -> KinematicBounds:
+    def for_show(trajectories: Any, profile: Any, share: float = 0.998, step_s: float = 0.05) -> KinematicBounds:
         """``share`` of a :class:`~showctl.platform.PlatformProfile`'s limits, or the curves' own
         peaks (sampled every ``step_s``) where those are higher: a refit is not held to a limit its
         curve already breaks (validation judges that).
@@ -165,36 +165,36 @@ def _fit(ev: _FlatEval, drones: np.ndarray, a_s: np.ndarray, b_s: np.ndarray,
     hp = h[:, None] ** np.arange(3)[None, :]  # (n, 3): derivatives in s are h^r · d^r/dt^r
     rhs = np.concatenate([np.stack([d[r][:, 0] * hp[:, r, None] for r in range(3)], 1),
                           np.stack([d[r][:, 1] * hp[:, r, None] for r in range(3)], 1)], axis=1)  # (n, 6, 4)
-    q5 = np.einsum("ij,njk->nik", _M5, rhs)  # (n, 6, 4) in s
-    s = (np.arange(FIT_SAMPLES) + 0.5) / FIT_SAMPLES  # (S,)
-    t = a_s[:, None] + h[:, None] * s[None, :]
+    q5 = np.matmul(_M5, rhs)  # (n, 6, 4) in s
+    t = a_s[:, None] + h[:, None] * _S[None, :]
     f = ev(drones, t, 0)  # (n, S, 4)
-    sp = s[:, None] ** np.arange(8)[None, :]  # (S, 8)
-    q5_at = np.einsum("sj,njk->nsk", sp[:, :6], q5)
-    bumps = sp @ _BUMP.T  # (S, 2)
-    gram = bumps.T @ bumps  # (2, 2), the same for every piece
-    ab = np.linalg.solve(gram, np.einsum("sb,nsk->nbk", bumps, f - q5_at))  # (n, 2, 4)
+    ab = np.matmul(_LSQ, f - np.matmul(_SP[:, :6], q5))  # (n, 2, 4): the least-squares α, β
     coeffs_s = np.zeros((drones.size, 8, 4))
     coeffs_s[:, :6] = q5
-    coeffs_s += np.einsum("bj,nbk->njk", _BUMP, ab)
-    coeffs = coeffs_s / (h[:, None, None] ** np.arange(8)[None, :, None])
+    coeffs_s += np.matmul(_BUMP.T, ab)
+    scale = h[:, None, None] ** np.arange(8)[None, :, None]
+    coeffs = coeffs_s / scale
     got = horner_float32(coeffs.astype(np.float32), (t - a_s[:, None]).astype(np.float32))
     err = got.astype(float) - f
     pos = np.linalg.norm(err[..., :3], axis=-1).max(axis=1)
-    if bounds is not None:
-        tau = t - a_s[:, None]
-        vel = _eval_tau(derivative_coeffs(coeffs, 1), tau)
-        acc = _eval_tau(derivative_coeffs(coeffs, 2), tau)
+    if bounds is not None:  # d/dt = (1/h) d/ds: velocity and acceleration at the samples, from s
+        vel = np.matmul(_SP1, coeffs_s) / h[:, None, None]
+        acc = np.matmul(_SP2, coeffs_s) / (h * h)[:, None, None]
         pos = np.where(bounds.within(vel, acc), pos, np.inf)
     return coeffs, pos, np.abs(err[..., 3]).max(axis=1)
 
 
-def _eval_tau(coeffs: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Horner in float64: coeffs (n, D+1, 4), tau (n, S) → (n, S, 4)."""
-    out = np.broadcast_to(coeffs[:, None, -1, :], tau.shape + (coeffs.shape[2],)).copy()
-    for j in range(coeffs.shape[1] - 2, -1, -1):
-        out = out * tau[..., None] + coeffs[:, None, j, :]
-    return out
+_S = (np.arange(FIT_SAMPLES) + 0.5) / FIT_SAMPLES
+"""(S,) sample fractions s inside a piece."""
+_SP = _S[:, None] ** np.arange(8)[None, :]
+"""(S, 8) powers s^j at the samples."""
+_SP1 = np.where(np.arange(8) >= 1, np.arange(8) * _S[:, None] ** np.maximum(np.arange(8) - 1, 0), 0.0)
+"""(S, 8) d/ds s^j at the samples."""
+_SP2 = np.where(np.arange(8) >= 2, np.arange(8) * (np.arange(8) - 1) * _S[:, None] ** np.maximum(np.arange(8) - 2, 0), 0.0)
+"""(S, 8) d²/ds² s^j at the samples."""
+_BUMPS_AT = _SP @ _BUMP.T
+_LSQ = np.linalg.solve(_BUMPS_AT.T @ _BUMPS_AT, _BUMPS_AT.T)
+"""(2, S): the least-squares solution of the two bump amplitudes from the residual at the samples."""
 
 
 def horner_float32(coeffs: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
