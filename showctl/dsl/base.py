@@ -84,7 +84,7 @@ def exactly_one_of(keys: tuple[str, ...] | list[str]) -> dict[str, Any]:
 
 
 # --- durations ---------------------------------------------------------------------------------
-_POSITIVE_NUMBER = rf"\+?(?=[0.]*[1-9])(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+_POSITIVE_NUMBER = r"\+?(?=[0.]*[1-9])(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
 """A number above zero: no minus sign, a non-zero digit in the mantissa (the lookahead)."""
 _NON_NEGATIVE_NUMBER = r"\+?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
 

@@ -38,7 +38,7 @@ from showctl.compiled import CompiledShow
 from showctl.errors import ShapeError, ShowctlError, ShowError
 from showctl.formats.origin import STAGE_FRAME, TimeOrigin, resolve_time_origin
 from showctl.formats.poly4d import MAX_PIECES as MAX_PIECES_CRAZYFLIE
-from showctl.formats.refit import KinematicBounds, refit
+from showctl.formats.refit import KinematicBounds, refit, refit_error
 from showctl.outputs import OutputError, write_atomic
 from showctl.trajectory import AXES, Trajectory, TrajectorySet, derivative_coeffs
 
@@ -192,8 +192,8 @@ class CrazyswarmExport:
         max_pieces: the limit the export was made for.
         tolerance_m: the refit's position tolerance.
         yaw_tolerance_rad: the refit's yaw tolerance.
-        max_position_error_m: (N,) worst distance from the compiled curve at every 10 ms,
-            float32 evaluation (0 for exact copies).
+        max_position_error_m: (N,) worst distance from the compiled curve at every 10 ms, as
+            the firmware evaluates the pieces (float32; exact copies differ by that rounding only).
         max_yaw_error_rad: (N,) the same for yaw.
         clearance: the refitted show's clearance report (None when nothing was refitted or
             validation was not asked for).
@@ -303,12 +303,12 @@ def crazyswarm_export(
                                    hint="the default is 0.02 m")
     origin = resolve_time_origin(show, time_origin)
     names = show.drone_names
-    n = show.n_drones
     ds, cs = _exact_pieces(show, origin.show_time_s, exact_tolerance_m)
     counts = np.array([d.size for d in ds])
     if counts.max() <= max_pieces:
+        pos_err, yaw_err = refit_error(list(show.trajectories.trajectories), origin.show_time_s, tuple(ds), tuple(cs))
         return CrazyswarmExport(names, tuple(ds), tuple(cs), origin, False, max_pieces, tolerance_m,
-                                yaw_tolerance_rad, np.zeros(n), np.zeros(n))
+                                yaw_tolerance_rad, pos_err, yaw_err)
     fit = refit(list(show.trajectories.trajectories), origin.show_time_s, tolerance_m, yaw_tolerance_rad, max_pieces,
                 knots_s=[fixed_knots(t, show.stage.ground_z_m) for t in show.trajectories.trajectories],
                 bounds=KinematicBounds.for_show(show.trajectories, show.profile))

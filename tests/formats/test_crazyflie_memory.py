@@ -113,7 +113,7 @@ def test_a_drone_that_cannot_fit_is_named_with_its_count_and_the_limit(intro_5):
 def test_max_pieces_for_other_firmware_copies_the_compiled_pieces(intro_5):
     export = crazyswarm_export(intro_5, max_pieces=100)
     assert not export.refitted and export.piece_counts.tolist() == [72] * 5  # 71 + the hold from t = 0
-    assert export.max_position_error_m.max() == 0.0
+    assert export.max_position_error_m.max() < 1e-5  # float32 rounding only
 
 
 def test_the_refitted_curves_are_what_is_validated(circle_show, monkeypatch):
