@@ -258,15 +258,21 @@ def refit(trajectories: list[Trajectory], origin_s: float, tolerance_m: float, y
     if not tolerance_m > 0 or not yaw_tolerance_rad > 0:
         raise ShapeError("refit tolerances must be positive")
     ev = _FlatEval(trajectories)
-    result = None
-    for aim in AIM:
-        d, c = _greedy(ev, origin_s, aim * tolerance_m, aim * yaw_tolerance_rad, max_pieces, knots_s, bounds)
-        pos_err, yaw_err = refit_error(trajectories, origin_s, d, c)
-        result = RefitResult(d, c, pos_err, yaw_err)
-        if np.all(pos_err <= tolerance_m) and np.all(yaw_err <= yaw_tolerance_rad):
+    n = len(trajectories)
+    durations: list[np.ndarray] = [np.zeros(0)] * n
+    coeffs: list[np.ndarray] = [np.zeros((0, 8, 4))] * n
+    pos_err, yaw_err = np.full(n, np.inf), np.full(n, np.inf)
+    todo = np.arange(n)
+    for aim in AIM:  # again, aiming lower, for the drones whose check missed
+        d, c = _greedy(ev, origin_s, aim * tolerance_m, aim * yaw_tolerance_rad, max_pieces, knots_s, bounds, todo)
+        e, y = refit_error([trajectories[i] for i in todo], origin_s, tuple(d[i] for i in todo),
+                           tuple(c[i] for i in todo))
+        for k, i in enumerate(todo):
+            durations[i], coeffs[i], pos_err[i], yaw_err[i] = d[i], c[i], e[k], y[k]
+        todo = todo[(e > tolerance_m) | (y > yaw_tolerance_rad)]
+        if todo.size == 0:
             break
-    assert result is not None
-    return result
+    return RefitResult(tuple(durations), tuple(coeffs), pos_err, yaw_err)
 
 
 AIM = (0.95, 0.8, 0.5)
@@ -275,8 +281,9 @@ AIM = (0.95, 0.8, 0.5)
 
 def _greedy(ev: _FlatEval, origin_s: float, tolerance_m: float, yaw_tolerance_rad: float,
             max_pieces: int, knots_s: list[np.ndarray] | None,
-            bounds: KinematicBounds | None) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-    """Knots placed greedily (see the module docstring): per drone durations (K,) and coeffs (K, 8, 4)."""
+            bounds: KinematicBounds | None, drones: np.ndarray) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """Knots placed greedily (see the module docstring) for ``drones``: per drone durations (K,)
+    and coeffs (K, 8, 4), empty for the others."""
     n = ev.start.size
     end_ms = np.ceil((ev.end - origin_s) / GRID_S - 1e-6).astype(np.int64)
     fixed = [np.unique(np.clip(np.round((np.asarray(k, dtype=float) - origin_s) / GRID_S).astype(np.int64), 1, e))
@@ -285,7 +292,7 @@ def _greedy(ev: _FlatEval, origin_s: float, tolerance_m: float, yaw_tolerance_ra
     a_ms = np.zeros(n, dtype=np.int64)
     pieces_d: list[list[np.ndarray]] = [[] for _ in range(n)]
     pieces_c: list[list[np.ndarray]] = [[] for _ in range(n)]
-    active = np.nonzero(end_ms > 0)[0]
+    active = np.intersect1d(np.nonzero(end_ms > 0)[0], drones)
     while active.size:
         lo = a_ms[active] + 1  # one millisecond always fits (the curve is smooth)
         hi = np.array([min(int(end_ms[i]), int(fixed[i][np.searchsorted(fixed[i], a_ms[i], side="right")])
@@ -315,7 +322,7 @@ def _greedy(ev: _FlatEval, origin_s: float, tolerance_m: float, yaw_tolerance_ra
             pieces_c[i].append(coeffs[k : k + 1])
         a_ms[active] = best
         counts = np.array([len(p) for p in pieces_d])
-        active = np.nonzero((a_ms < end_ms) & (counts <= max_pieces))[0]
+        active = np.intersect1d(np.nonzero((a_ms < end_ms) & (counts <= max_pieces))[0], drones)
     durations = tuple(np.concatenate(d) if d else np.zeros(0) for d in pieces_d)
     coeffs_all = tuple(np.concatenate(c) if c else np.zeros((0, 8, 4)) for c in pieces_c)
     return durations, coeffs_all
