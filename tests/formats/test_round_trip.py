@@ -9,6 +9,9 @@ and each drone's take-off starts at the same millisecond.
 
 from __future__ import annotations
 
+import json
+import zipfile
+
 import numpy as np
 import pytest
 
@@ -40,6 +43,16 @@ def _check(show: CompiledShow, back: np.ndarray, t_s: np.ndarray, resolution_m: 
     return float(err.max())
 
 
+def _check_ms_grid(path) -> None:
+    """Every segment boundary (and each drone's takeoffTime) on the whole-millisecond grid."""
+    with zipfile.ZipFile(path) as zf:
+        doc = json.loads(zf.read("show.json"))
+    for d in doc["swarm"]["drones"]:
+        tr = d["settings"]["trajectory"]
+        ms = np.array([tr["takeoffTime"]] + [p[0] for p in tr["points"]]) * 1000
+        assert np.abs(ms - np.round(ms)).max() < 1e-6
+
+
 def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit=None) -> dict[str, float]:
     """Export ``show`` every way (``refit``: its default Crazyswarm export, when already made) and
     check each read-back; the worst error per format."""
@@ -48,7 +61,9 @@ def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit
     out = {}
     again = CompiledShow.load(show.save(tmp / "s.showc"))
     out["showc"] = _check(show, again.trajectories.evaluate(t)[..., :3], t, 1e-12, "showc")
-    back = read_skyc(write_skyc(show, tmp / "s.skyc", time_origin=time_origin), profile=show.profile)
+    skyc = write_skyc(show, tmp / "s.skyc", time_origin=time_origin)
+    _check_ms_grid(skyc)
+    back = read_skyc(skyc, profile=show.profile)
     # the file's clock starts at the origin: its time t is show time t0 + t
     out["skyc"] = _check(show, back.trajectories.evaluate(t - t0)[..., :3], t, 1e-3, "skyc")
     assert back.metadata["skyc_time_origin"]["show_time_s"] == t0 and back.metadata["skyc_frame"] == "stage"
