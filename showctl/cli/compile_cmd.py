@@ -97,11 +97,11 @@ def compile_(
 ) -> None:
     """Compile a show and print its summary (drones, duration, peak speed, acceleration, tilt).
 
-    Exports state their time origin and frame (.skyc: meta.showctl; crazyswarm: the sidecar
-    showctl-export.json beside the CSVs). A Crazyswarm export fits --max-pieces per drone: when the
-    compiled pieces do not, it is refitted within --refit-tolerance and the refitted show is
-    validated again. Outputs never replace an input; a named output that exists is refused
-    without --overwrite.
+    Exports state their time origin and frame (.skyc: meta.showctl; crazyswarm: showctl-export.json).
+
+    A Crazyswarm export fits --max-pieces per drone, refitted within --refit-tolerance and validated again.
+
+    Outputs never replace an input; a named output that exists is refused without --overwrite.
     """
     from showctl.choreo import load_show
     from showctl.choreo.metrics import show_metrics
