@@ -67,6 +67,7 @@ def report(
         sys.stdout.write(json.dumps(out, indent=2) + "\n")
     else:
         from showctl.report.terminal import render_comparison, render_run
+        from showctl.ui.text import text
 
         console = Console()
         for tag, r in zip(("A", "B") if comparison else ("",), runs):
@@ -77,6 +78,6 @@ def report(
             console.rule("comparison")
             console.print(render_comparison(comparison))
         if html is not None:
-            console.print(f"HTML report written to {html}")
+            console.print(text(f"HTML report written to {html}"))  # a user's path, shown as written
     if strict and not all(r.is_clear for r in runs):  # incomplete, violated and no data all fail
         raise typer.Exit(1)

@@ -73,3 +73,15 @@ def test_truncated_log_still_reports(tmp_path: Path, known_log: Path) -> None:
     assert out["verdict"] == "incomplete" and out["flown"] is False
     assert runner.invoke(app, ["report", str(cut), "--strict"]).exit_code == 1
     assert "truncated" in page.read_text(encoding="utf-8")  # the page says so too
+
+
+def test_an_html_path_with_markup_is_shown_as_written(known_log, tmp_path):
+    from typer.testing import CliRunner
+
+    from showctl.cli import app
+
+    page = tmp_path / "p[" / "].html"  # "p[/].html" inside tmp_path
+    page.parent.mkdir()
+    r = CliRunner().invoke(app, ["report", str(known_log), "--html", str(page)])
+    assert r.exit_code == 0, r.output
+    assert page.exists() and "p[/].html" in r.output.replace("\n", "")
