@@ -265,14 +265,24 @@ def refit(trajectories: list[Trajectory], origin_s: float, tolerance_m: float, y
     todo = np.arange(n)
     for aim in AIM:  # again, aiming lower, for the drones whose check missed
         d, c = _greedy(ev, origin_s, aim * tolerance_m, aim * yaw_tolerance_rad, max_pieces, knots_s, bounds, todo)
-        e, y = refit_error([trajectories[i] for i in todo], origin_s, tuple(d[i] for i in todo),
-                           tuple(c[i] for i in todo))
+        e, y = _subset_error(ev, trajectories, origin_s, d, c, todo)
         for k, i in enumerate(todo):
             durations[i], coeffs[i], pos_err[i], yaw_err[i] = d[i], c[i], e[k], y[k]
         todo = todo[(e > tolerance_m) | (y > yaw_tolerance_rad)]
         if todo.size == 0:
             break
     return RefitResult(tuple(durations), tuple(coeffs), pos_err, yaw_err)
+
+
+def _subset_error(ev: _FlatEval, trajectories: list[Trajectory], origin_s: float, d: tuple[np.ndarray, ...],
+                  c: tuple[np.ndarray, ...], todo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`refit_error` of the drones ``todo`` only: (len(todo),), (len(todo),)."""
+    keep = np.zeros(len(trajectories), dtype=bool)
+    keep[todo] = True
+    empty = (np.zeros(0), np.zeros((0, 8, 4)))
+    e, y = refit_error(trajectories, origin_s, tuple(d[i] if keep[i] else empty[0] for i in range(len(d))),
+                       tuple(c[i] if keep[i] else empty[1] for i in range(len(c))), ev)
+    return e[todo], y[todo]
 
 
 AIM = (0.95, 0.8, 0.5)
@@ -329,12 +339,17 @@ def _greedy(ev: _FlatEval, origin_s: float, tolerance_m: float, yaw_tolerance_ra
 
 
 def refit_error(trajectories: list[Trajectory], origin_s: float, durations_s: tuple[np.ndarray, ...],
-                coeffs: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+                coeffs: tuple[np.ndarray, ...], ev: _FlatEval | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Worst position (m) and yaw (rad) difference per drone between the curves and float32 pieces,
-    at every :data:`CHECK_STEP_S` from ``origin_s`` over the pieces' span. Shapes (N,), (N,)."""
+    at every :data:`CHECK_STEP_S` from ``origin_s`` over the pieces' span. Shapes (N,), (N,).
+
+    Args:
+        ev: the curves packed for evaluation, when the caller has them (else packed here once).
+    """
+    ev = ev or _FlatEval(trajectories)
     pos = np.zeros(len(trajectories))
     yaw = np.zeros(len(trajectories))
-    for i, traj in enumerate(trajectories):
+    for i in range(len(trajectories)):
         d = durations_s[i]
         if d.size == 0:
             continue
@@ -343,7 +358,7 @@ def refit_error(trajectories: list[Trajectory], origin_s: float, durations_s: tu
         k = np.clip(np.searchsorted(breaks, t, side="right") - 1, 0, d.size - 1)
         tau = np.minimum(t - breaks[k], d[k])
         got = horner_float32(coeffs[i][k].astype(np.float32), tau[:, None].astype(np.float32))[:, 0].astype(float)
-        ref = traj.evaluate(origin_s + t)
+        ref = ev(np.array([i]), origin_s + t[None, :], 0)[0]
         pos[i] = np.linalg.norm(got[:, :3] - ref[:, :3], axis=1).max()
         yaw[i] = np.abs(got[:, 3] - ref[:, 3]).max()
     return pos, yaw

@@ -18,6 +18,7 @@ import pytest
 from showctl.compiled import CompiledShow
 from showctl.formats.crazyswarm import crazyswarm_export, read_crazyswarm_export, read_sidecar, write_crazyswarm
 from showctl.formats.skyc import read_skyc, write_skyc
+from showctl.trajectory import TrajectorySet
 
 from .conftest import SAMPLE_SHOWS
 
@@ -25,22 +26,33 @@ STEP_S = 0.01  # read back every 10 ms
 TIME_S = 1e-3
 
 
-def _positions(trajs, t_s: np.ndarray) -> np.ndarray:
-    """(T, N, 3) from a list of trajectories."""
-    return np.stack([tr.evaluate(t_s)[:, :3] for tr in trajs], axis=1)
+def _positions(trajs):
+    """Positions (T, N, 3) at times t of a list of trajectories, as a function of t."""
+    packed = TrajectorySet(trajs)
+    return lambda t_s: packed.evaluate(t_s)[..., :3]
 
 
-def _check(show: CompiledShow, back: np.ndarray, t_s: np.ndarray, resolution_m: float, what: str) -> float:
-    ref = show.trajectories.evaluate(t_s)[..., :3]
-    speed = np.linalg.norm(show.trajectories.evaluate(t_s, 1)[..., :3], axis=-1)
-    err = np.linalg.norm(back - ref, axis=-1)
-    assert np.all(err <= resolution_m + speed * TIME_S + 1e-9), f"{what}: {err.max():.6f} m"
-    # the same millisecond for every take-off (z 1 cm above the home)
-    for i in range(show.n_drones):
-        up_ref = t_s[np.argmax(ref[:, i, 2] > show.homes_m[i, 2] + 0.01)]
-        up = t_s[np.argmax(back[:, i, 2] > show.homes_m[i, 2] + 0.01)]
-        assert abs(up - up_ref) <= TIME_S + 1e-9, f"{what}: drone {i} takes off at {up} s, not {up_ref} s"
-    return float(err.max())
+def _check(show: CompiledShow, back, t_s: np.ndarray, resolution_m: float, what: str) -> float:
+    """Worst distance between ``back(t)`` (T, N, 3) and the show at times t, checked against the
+    resolution plus 1 ms of motion; take-offs at the same millisecond. In chunks of time (a
+    500-drone show at every 10 ms is 12 million positions)."""
+    worst = 0.0
+    up_ref = np.full(show.n_drones, np.nan)
+    up = np.full(show.n_drones, np.nan)
+    for t in np.array_split(t_s, max(1, t_s.size // 1000)):
+        ref = show.trajectories.evaluate(t)[..., :3]
+        speed = np.linalg.norm(show.trajectories.evaluate(t, 1)[..., :3], axis=-1)
+        got = back(t)
+        err = np.linalg.norm(got - ref, axis=-1)
+        assert np.all(err <= resolution_m + speed * TIME_S + 1e-9), f"{what}: {err.max():.6f} m"
+        worst = max(worst, float(err.max()))
+        # the same millisecond for every take-off (z 1 cm above the home)
+        for arr, z in ((up_ref, ref[..., 2]), (up, got[..., 2])):
+            above = z > show.homes_m[None, :, 2] + 0.01
+            first = np.where(above.any(axis=0), t[np.argmax(above, axis=0)], np.nan)
+            arr[:] = np.where(np.isnan(arr), first, arr)
+    assert np.all(np.abs(up - up_ref) <= TIME_S + 1e-9), f"{what}: take-offs at {up} s, not {up_ref} s"
+    return worst
 
 
 def _check_ms_grid(path) -> None:
@@ -53,19 +65,20 @@ def _check_ms_grid(path) -> None:
         assert np.abs(ms - np.round(ms)).max() < 1e-6
 
 
-def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit=None) -> dict[str, float]:
+def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit=None, showc=True) -> dict[str, float]:
     """Export ``show`` every way (``refit``: its default Crazyswarm export, when already made) and
     check each read-back; the worst error per format."""
     t0 = 0.0 if time_origin is None else (show.start_s if time_origin == "start" else float(time_origin))
     t = np.arange(t0, show.end_s + 0.5, STEP_S)
     out = {}
-    again = CompiledShow.load(show.save(tmp / "s.showc"))
-    out["showc"] = _check(show, again.trajectories.evaluate(t)[..., :3], t, 1e-12, "showc")
+    if showc:  # showctl's own file (its JSON of swarm_500's 118,500 pieces takes 20 s; tests/choreo keep it)
+        again = CompiledShow.load(show.save(tmp / "s.showc"))
+        out["showc"] = _check(show, lambda x: again.trajectories.evaluate(x)[..., :3], t, 1e-12, "showc")
     skyc = write_skyc(show, tmp / "s.skyc", time_origin=time_origin)
     _check_ms_grid(skyc)
     back = read_skyc(skyc, profile=show.profile)
     # the file's clock starts at the origin: its time t is show time t0 + t
-    out["skyc"] = _check(show, back.trajectories.evaluate(t - t0)[..., :3], t, 1e-3, "skyc")
+    out["skyc"] = _check(show, lambda x: back.trajectories.evaluate(x - t0)[..., :3], t, 1e-3, "skyc")
     assert back.metadata["skyc_time_origin"]["show_time_s"] == t0 and back.metadata["skyc_frame"] == "stage"
     if crazyswarm:
         for name, options, res in (("crazyswarm", {}, 0.02), ("crazyswarm exact", {"max_pieces": 10**6}, 1e-9)):
@@ -76,7 +89,7 @@ def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit
             assert read_sidecar(folder)["time_origin"]["show_time_s"] == t0
             trajs = read_crazyswarm_export(folder)
             assert list(trajs) == list(show.drone_names)
-            out[name] = _check(show, _positions(list(trajs.values()), t), t, res, name)
+            out[name] = _check(show, _positions(list(trajs.values())), t, res, name)
     return out
 
 
@@ -98,4 +111,5 @@ def test_every_sample_show_round_trips_every_way(path, tmp_path):
     from showctl.choreo import load_show
 
     show = load_show(path)
-    _every_way(show, tmp_path)
+    errs = _every_way(show, tmp_path, showc=False)  # the interchange formats
+    assert errs["skyc"] < 1e-3 and errs["crazyswarm"] <= 0.02 and errs["crazyswarm exact"] < 1e-9
