@@ -26,10 +26,14 @@ runner reports the links lost), and calls raise FleetError.
 from __future__ import annotations
 
 import itertools
-import multiprocessing as mp
+import os
+import socket
+import subprocess
+import sys
 import threading
 import time
 from concurrent.futures import Future
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -150,6 +154,11 @@ def _serve(fleet_file: str, conn) -> None:
         conn.close()
 
 
+def main(argv: list[str]) -> None:
+    """The child's entry: ``FD FLEET.yaml`` (FD: its end of the socket pair)."""
+    _serve(argv[1], Connection(int(argv[0])))
+
+
 class MavlinkFleetProcess(Fleet):
     """A :class:`~showctl.fleet.mavlink.MavlinkFleet` in a child process, behind the same interface.
 
@@ -162,12 +171,18 @@ class MavlinkFleetProcess(Fleet):
     """
 
     def __init__(self, fleet_file: str | Path, start_timeout_s: float = 60.0) -> None:
-        ctx = mp.get_context("spawn")  # never fork a process with threads
-        self._pipe, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(target=_serve, args=(str(fleet_file), child), name="showctl-mavlink-io",
-                                 daemon=True)
-        self._proc.start()
-        child.close()
+        # a fresh interpreter on one end of a socket pair: never a fork of a process with threads,
+        # and not multiprocessing's spawn, which re-imports the caller's main script in the child
+        # (a script without a __main__ guard would run again there)
+        ours, theirs = socket.socketpair()
+        self._pipe = Connection(ours.detach())
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-c", "import sys; from showctl.fleet.mavlink_process import main; main(sys.argv[1:])",
+                 str(theirs.fileno()), str(Path(fleet_file).resolve())],
+                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, cwd=os.getcwd())
+        finally:
+            theirs.close()
         self._ids = itertools.count(1)
         self._pending: dict[int, Future] = {}
         self._pending_lock = threading.Lock()
@@ -332,13 +347,14 @@ class MavlinkFleetProcess(Fleet):
         self._stop_child()
 
     def _stop_child(self, timeout_s: float = 10.0) -> None:
-        self._proc.join(timeout_s)
-        if self._proc.is_alive():
-            self._proc.terminate()  # by its own handle (pid), never by name
-            self._proc.join(5.0)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(5.0)
+        for stop in (None, self._proc.terminate, self._proc.kill):  # by its own pid, never by name
+            if stop is not None:
+                stop()
+            try:
+                self._proc.wait(timeout_s if stop is None else 5.0)
+                break
+            except subprocess.TimeoutExpired:
+                continue
         self._dead = self._dead or "closed"
         try:
             self._pipe.close()
