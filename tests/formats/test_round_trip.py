@@ -32,26 +32,33 @@ def _positions(trajs):
     return lambda t_s: packed.evaluate(t_s)[..., :3]
 
 
-def _check(show: CompiledShow, back, t_s: np.ndarray, resolution_m: float, what: str) -> float:
-    """Worst distance between ``back(t)`` (T, N, 3) and the show at times t, checked against the
-    resolution plus 1 ms of motion; take-offs at the same millisecond. In chunks of time (a
-    500-drone show at every 10 ms is 12 million positions)."""
-    worst = 0.0
-    up_ref = np.full(show.n_drones, np.nan)
-    up = np.full(show.n_drones, np.nan)
+def _check(show: CompiledShow, backs: dict, t_s: np.ndarray) -> dict[str, float]:
+    """Worst distance per format between its read-back ``back(t)`` (T, N, 3) and the show at
+    times t, each within its resolution plus 1 ms of motion, take-offs at the same millisecond.
+
+    Args:
+        backs: format name → (back, resolution_m).
+    In chunks of time, the show evaluated once a chunk for every format (a 500-drone show at every
+    10 ms is 12 million positions).
+    """
+    worst = dict.fromkeys(backs, 0.0)
+    up = {name: np.full(show.n_drones, np.nan) for name in [*backs, "show"]}
     for t in np.array_split(t_s, max(1, t_s.size // 1000)):
         ref = show.trajectories.evaluate(t)[..., :3]
         speed = np.linalg.norm(show.trajectories.evaluate(t, 1)[..., :3], axis=-1)
-        got = back(t)
-        err = np.linalg.norm(got - ref, axis=-1)
-        assert np.all(err <= resolution_m + speed * TIME_S + 1e-9), f"{what}: {err.max():.6f} m"
-        worst = max(worst, float(err.max()))
-        # the same millisecond for every take-off (z 1 cm above the home)
-        for arr, z in ((up_ref, ref[..., 2]), (up, got[..., 2])):
+        zs = {"show": ref[..., 2]}
+        for name, (back, resolution_m) in backs.items():
+            got = back(t)
+            err = np.linalg.norm(got - ref, axis=-1)
+            assert np.all(err <= resolution_m + speed * TIME_S + 1e-9), f"{name}: {err.max():.6f} m"
+            worst[name] = max(worst[name], float(err.max()))
+            zs[name] = got[..., 2]
+        for name, z in zs.items():  # the first time each drone is 1 cm above its home
             above = z > show.homes_m[None, :, 2] + 0.01
             first = np.where(above.any(axis=0), t[np.argmax(above, axis=0)], np.nan)
-            arr[:] = np.where(np.isnan(arr), first, arr)
-    assert np.all(np.abs(up - up_ref) <= TIME_S + 1e-9), f"{what}: take-offs at {up} s, not {up_ref} s"
+            up[name] = np.where(np.isnan(up[name]), first, up[name])
+    for name in backs:
+        assert np.all(np.abs(up[name] - up["show"]) <= TIME_S + 1e-9), f"{name}: take-offs at {up[name]} s"
     return worst
 
 
@@ -70,16 +77,16 @@ def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit
     check each read-back; the worst error per format."""
     t0 = 0.0 if time_origin is None else (show.start_s if time_origin == "start" else float(time_origin))
     t = np.arange(t0, show.end_s + 0.5, STEP_S)
-    out = {}
+    backs = {}
     if showc:  # showctl's own file (its JSON of swarm_500's 118,500 pieces takes 20 s; tests/choreo keep it)
         again = CompiledShow.load(show.save(tmp / "s.showc"))
-        out["showc"] = _check(show, lambda x: again.trajectories.evaluate(x)[..., :3], t, 1e-12, "showc")
+        backs["showc"] = (lambda x: again.trajectories.evaluate(x)[..., :3], 1e-12)
     skyc = write_skyc(show, tmp / "s.skyc", time_origin=time_origin)
     _check_ms_grid(skyc)
     back = read_skyc(skyc, profile=show.profile)
-    # the file's clock starts at the origin: its time t is show time t0 + t
-    out["skyc"] = _check(show, lambda x: back.trajectories.evaluate(x - t0)[..., :3], t, 1e-3, "skyc")
     assert back.metadata["skyc_time_origin"]["show_time_s"] == t0 and back.metadata["skyc_frame"] == "stage"
+    # the file's clock starts at the origin: its time t is show time t0 + t
+    backs["skyc"] = (lambda x: back.trajectories.evaluate(x - t0)[..., :3], 1e-3)
     if crazyswarm:
         for name, options, res in (("crazyswarm", {}, 0.02), ("crazyswarm exact", {"max_pieces": 10**6}, 1e-9)):
             folder = tmp / name.replace(" ", "_")
@@ -89,8 +96,8 @@ def _every_way(show: CompiledShow, tmp, time_origin=None, crazyswarm=True, refit
             assert read_sidecar(folder)["time_origin"]["show_time_s"] == t0
             trajs = read_crazyswarm_export(folder)
             assert list(trajs) == list(show.drone_names)
-            out[name] = _check(show, _positions(list(trajs.values())), t, res, name)
-    return out
+            backs[name] = (_positions(list(trajs.values())), res)
+    return _check(show, backs, t)
 
 
 def test_intro_5_round_trips_every_way(intro_5, intro_5_export, tmp_path):
