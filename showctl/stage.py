@@ -9,12 +9,15 @@ shrunk by ``fence_margin_m``.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_serializer, model_validator
 
 Vec3 = tuple[float, float, float]
+
+DEFAULT_MAX_LATE_TICK_SHARE = 0.01
+"""The default of :attr:`Stage.max_late_tick_share`: 1 control tick in 100 may finish late."""
 
 FENCE_PLANE_NAMES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
 """Order of the six planes returned by :meth:`Geofence.planes` (index 4 is the floor)."""
@@ -111,6 +114,13 @@ class Stage(BaseModel):
     tracking_bound_m: float | None = Field(default=None, gt=0)
     """A flight whose worst tracking error exceeds this is not "flown" (fly, simulate, report);
     None = the inflation d_safe − min_separation, the room the controller was given."""
+    max_late_tick_share: float = Field(default=DEFAULT_MAX_LATE_TICK_SHARE, ge=0, le=1)
+    """A flight with more than this share of its control ticks finished after their deadline is
+    not "flown" (fly, report). The controller's guarantee assumes each drone's command is replaced
+    every period (the paper's LP solves in < 25 ms at 40 Hz): a late tick is a period flown on the
+    previous command. Isolated ones are absorbed (the braking bound allows for the loop's lag; two
+    in a row brake to a hover), so a few are tolerated; beyond 1 in 100 the loop did not keep up
+    with the show (a loaded ground station, a slow link) and the run was not the one rehearsed."""
     home_tolerance_m: float = Field(default=0.5, gt=0)
     """Preflight refuses a real fleet whose drones stand farther than this from their homes."""
 
@@ -124,6 +134,15 @@ class Stage(BaseModel):
         if any(not math.isfinite(a) or a <= 0 for a in self.a_max_mps2):
             raise ValueError("a_max must be positive and finite")
         return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        # the late-tick bound at its default is left out, so a show's content hash (and every
+        # .showc and flight log written before the bound existed) stays what it was
+        data = handler(self)
+        if isinstance(data, dict) and data.get("max_late_tick_share") == DEFAULT_MAX_LATE_TICK_SHARE:
+            del data["max_late_tick_share"]
+        return data
 
     @property
     def d_safe_m(self) -> float:

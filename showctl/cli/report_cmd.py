@@ -66,17 +66,17 @@ def report(
             out["html"] = str(html)
         sys.stdout.write(json.dumps(out, indent=2) + "\n")
     else:
-        from showctl.report.terminal import render_comparison, render_run
+        from showctl.report.terminal import natural_width, render_comparison, render_run
         from showctl.ui.text import text
 
         console = Console()
-        for tag, r in zip(("A", "B") if comparison else ("",), runs):
+        pages = [render_run(r) for r in runs] + ([render_comparison(comparison)] if comparison is not None else [])
+        if not console.is_terminal:  # a file or a pipe: whole lines, every number in full
+            console = Console(width=natural_width(console, pages))
+        for tag, page in zip(("run A", "run B", "comparison") if comparison else ("",), pages):
             if tag:
-                console.rule(f"run {tag}")
-            console.print(render_run(r))
-        if comparison is not None:
-            console.rule("comparison")
-            console.print(render_comparison(comparison))
+                console.rule(tag)
+            console.print(page)
         if html is not None:
             console.print(text(f"HTML report written to {html}"))  # a user's path, shown as written
     if strict and not all(r.is_clear for r in runs):  # incomplete, violated and no data all fail

@@ -6,8 +6,10 @@ log, the judgement is at the logged ticks (40 Hz): between ticks two drones appr
 relative speed v can be up to v·Δt/2 closer than the closer of the two samples (5 cm at 4 m/s).
 
 Verdict: **clear** when the minimum pairwise distance is at least ``stage.min_separation_m``, no
-drone is outside the outer fence, and the run itself logged no hard violation event; else
-**violated**; **no data** for a log without ticks; **incomplete** when nothing was violated in what
+drone is outside the outer fence, the run itself logged no hard violation event, every drone
+tracked within the stage's bound (``Stage.tracking_limit_m``) and no more than the stage's share of
+ticks ran late (``Stage.max_late_tick_share``); else **violated**, each reason with its figure, the
+bound and by how much; **no data** for a log without ticks; **incomplete** when nothing was violated in what
 the log holds but part of it is missing (cut or damaged): a failing verdict, since the missing
 ticks were not judged.
 
@@ -123,6 +125,8 @@ class FenceResult:
     per_tick_drone: np.ndarray
     inner_per_tick_m: np.ndarray
     outside: list[Interval]
+    face: str = ""
+    """The face of the closest approach (``x_min`` … ``z_max``; ``z_min`` is the floor), "" when none."""
 
 
 @dataclass(frozen=True)
@@ -261,8 +265,57 @@ def landings(t_s: np.ndarray, pos: np.ndarray, mode: np.ndarray, events: list[Ev
             relevant = [e for e in events if e.t_s <= t_desc + 1e-6 and (not e.drones or i in e.drones)
                         and (e.kind in (EventKind.OPERATOR, EventKind.LINK_LOST, EventKind.LOCALIZATION_LOST)
                              or (e.kind == EventKind.INFO and "land" in e.message))]
-            cause = relevant[-1].message if relevant else "a descent before the show's end"
+            # the chain that led to it: the last such event and those just before it (a silent
+            # conductor, then the agent's own land), oldest first
+            if relevant:
+                t_last = relevant[-1].t_s
+                chain = list(dict.fromkeys(e.message for e in relevant if e.t_s >= t_last - 0.5))
+                cause = "; ".join(chain)
+            else:
+                cause = "a descent before the show's end"
         out.append(Landing(i, "landed", float(t_s[k]), (float(pos[k, i, 0]), float(pos[k, i, 1])), cause))
+    return out
+
+
+@dataclass(frozen=True)
+class EventGroup:
+    """The events of one kind about the same drones (a drone, a pair, or the fleet).
+
+    Attributes:
+        drones: the drones the events name (``()``: the fleet, e.g. a late control tick).
+        kind: what happened.
+        count: how many times.
+        first_s / last_s: show times of the first and the last.
+        value_min / value_max: the range of the events' values (a distance, a delay; NaN when none).
+        limit: the first event's limit (NaN when none).
+        message: the first event's message.
+    """
+
+    drones: tuple[int, ...]
+    kind: EventKind
+    count: int
+    first_s: float
+    last_s: float
+    value_min: float
+    value_max: float
+    limit: float
+    message: str
+
+
+def event_groups(events: list[Event]) -> list[EventGroup]:
+    """Events grouped by the drones they name and their kind: the fleet's first, then drone by
+    drone (by index; a pair after its first drone's own), kinds in their enum order."""
+    groups: dict[tuple[tuple[int, ...], EventKind], list[Event]] = {}
+    for e in sorted(events, key=lambda e: e.t_s):
+        groups.setdefault((tuple(e.drones), e.kind), []).append(e)
+    out = []
+    for (drones, kind), evs in groups.items():
+        vals = np.array([e.value for e in evs], dtype=float)
+        ok = vals[np.isfinite(vals)]
+        out.append(EventGroup(drones, kind, len(evs), evs[0].t_s, evs[-1].t_s,
+                              float(ok.min()) if ok.size else math.nan, float(ok.max()) if ok.size else math.nan,
+                              float(evs[0].limit), evs[0].message))
+    out.sort(key=lambda g: (len(g.drones) > 0, g.drones, int(g.kind)))
     return out
 
 
@@ -314,10 +367,31 @@ class RunAnalysis:
     parts: list[Any] = field(default_factory=list)
     """The source logs of a flight read from several (a conductor's and its agents':
     :class:`~showctl.flightlog.merge.LogPart`); empty for one log."""
+    tracking_limit_m: float = math.nan
+    """The stage's tracking bound (``Stage.tracking_limit_m``) the verdict judged, m."""
+    max_late_tick_share: float = math.nan
+    """The stage's bound on the share of late ticks (``Stage.max_late_tick_share``)."""
+
+    @property
+    def fence_margin_m(self) -> float:
+        """How far the controller's inner fence lies inside the outer one, m (NaN when unknown)."""
+        if not (self.fence_box_m and self.inner_box_m):
+            return math.nan
+        return float(self.inner_box_m[0][0] - self.fence_box_m[0][0])
+
+    @property
+    def late_tick_share(self) -> float:
+        """Ticks that finished after their deadline, as a share of the logged ticks (NaN: none logged)."""
+        return self.solve.n_tick_deadline_misses / self.n_ticks if self.n_ticks else math.nan
 
     @property
     def n_drones(self) -> int:
         return len(self.drone_names)
+
+    @property
+    def event_groups(self) -> list[EventGroup]:
+        """The safety events grouped by drone and kind (:func:`event_groups`)."""
+        return event_groups(self.safety_events)
 
     @property
     def is_clear(self) -> bool:
@@ -360,13 +434,14 @@ class RunAnalysis:
             "flown_reasons": list(self.flown_reasons),
             "notes": list(self.notes),
             "limits": {"min_separation_m": self.min_separation_m, "d_safe_m": self.d_safe_m,
-                       "deadline_s": sol.deadline_s},
+                       "deadline_s": sol.deadline_s, "tracking_limit_m": _num(self.tracking_limit_m),
+                       "max_late_tick_share": _num(self.max_late_tick_share)},
             "separation": {"min_m": _num(sep.min_m), "t_s": _num(sep.t_s), "drones": pair(sep.drones),
                            "below_min_separation": [interval(i) for i in sep.below_min_separation],
                            "below_d_safe": [interval(i) for i in sep.below_d_safe],
                            "closest_pairs": [{"drones": pair((i, j)), "min_m": _num(d), "t_s": _num(t)}
                                              for i, j, d, t in sep.closest_pairs]},
-            "fence": {"min_m": _num(fen.min_m), "t_s": _num(fen.t_s),
+            "fence": {"min_m": _num(fen.min_m), "t_s": _num(fen.t_s), "face": fen.face or None,
                       "drone": self.name(fen.drone) if fen.drone >= 0 else None,
                       "outside": [interval(i) for i in fen.outside]},
             "tracking": {"rms_m": _nums(trk.rms_m), "max_m": _nums(trk.max_m), "max_t_s": _nums(trk.max_t_s),
@@ -386,6 +461,10 @@ class RunAnalysis:
                           "xy_m": [_num(v) for v in x.xy_m], "cause": x.cause} for x in self.landings],
             "logs": [p.to_json_dict() for p in self.parts],
             "events": [e.to_json_dict() for e in self.events],
+            "safety_event_groups": [{"drones": pair(g.drones), "kind": g.kind.name, "count": g.count,
+                                     "first_s": _num(g.first_s), "last_s": _num(g.last_s),
+                                     "value_min": _num(g.value_min), "value_max": _num(g.value_max),
+                                     "limit": _num(g.limit), "message": g.message} for g in self.event_groups],
         }
 
 
@@ -527,11 +606,27 @@ def _worst_per_tick(sd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.where(ok, best, np.nan), np.where(ok, k, -1)
 
 
-def _box_distance(p: np.ndarray, lo, hi, skip_floor: np.ndarray) -> np.ndarray:
+_BOX_FACES = ("x_min", "y_min", "z_min", "x_max", "y_max", "z_max")
+"""The faces of :func:`_box_faces`' last axis, in order (index 2 is the floor)."""
+
+
+def _box_faces(p: np.ndarray, lo, hi, skip_floor: np.ndarray, floor_outside_only: np.ndarray | None = None) -> np.ndarray:
+    """(T, N, 6) signed distance to each face of a box (positive inside; :data:`_BOX_FACES`).
+
+    The floor face is left out (+inf) where ``skip_floor``, and where ``floor_outside_only`` unless
+    the drone is below it (then it is an excursion, judged)."""
+    faces = np.concatenate([p - np.asarray(lo), np.asarray(hi) - p], axis=-1)
+    floor = faces[..., 2]
+    if floor_outside_only is not None:
+        with np.errstate(invalid="ignore"):
+            floor = np.where(floor_outside_only & (floor >= 0), np.inf, floor)
+    faces[..., 2] = np.where(skip_floor, np.inf, floor)
+    return faces
+
+
+def _box_distance(p: np.ndarray, lo, hi, skip_floor: np.ndarray, floor_outside_only: np.ndarray | None = None) -> np.ndarray:
     """(T, N) signed distance to a box (positive inside), the floor face left out where ``skip_floor``."""
-    faces = np.concatenate([p - np.asarray(lo), np.asarray(hi) - p], axis=-1)  # (T, N, 6); index 2 = floor
-    faces[..., 2] = np.where(skip_floor, np.inf, faces[..., 2])
-    return faces.min(axis=-1)
+    return _box_faces(p, lo, hi, skip_floor, floor_outside_only).min(axis=-1)
 
 
 def fence(t_s: np.ndarray, positions_m: np.ndarray, stage: Any, mode: np.ndarray | None = None) -> FenceResult:
@@ -540,24 +635,33 @@ def fence(t_s: np.ndarray, positions_m: np.ndarray, stage: Any, mode: np.ndarray
     The ground is not a fence: the outer floor is not judged for a drone on the ground (within
     :data:`GROUND_TOLERANCE_M` of ``stage.ground_z_m``) or before take-off or handed to its autopilot
     to land (mode GROUND or LANDED), and the inner floor is not judged below the floor-release
-    height, as the runner does.
+    height, as the runner does. An outer floor that is the ground (at most 5 cm above it), and any
+    outer floor below the floor-release height (take-off and touch-down), counts only when a drone
+    is under it: coming down to land is not a drone nearing the fence (the report said "closest to
+    outer fence 0.050 m" of every touch-down, then 1.000 m at the top of every take-off). Excursions
+    are judged as before: only distances above zero are left out.
     """
     p = np.asarray(positions_m, dtype=float)
     with np.errstate(invalid="ignore"):
         grounded = p[..., 2] - stage.ground_z_m <= GROUND_TOLERANCE_M
+        low = p[..., 2] - stage.ground_z_m < stage.floor_release_height_m
     if mode is not None:
         grounded |= np.isin(np.asarray(mode), [int(DroneMode.GROUND), int(DroneMode.LANDED)])
     g, inner_box = stage.geofence, stage.inner_fence
-    sd = _box_distance(p, g.min_m, g.max_m, grounded)  # (T, N), NaN where no position
+    floor_is_ground = g.min_m[2] <= stage.ground_z_m + GROUND_TOLERANCE_M
+    faces = _box_faces(p, g.min_m, g.max_m, grounded, low | floor_is_ground)  # (T, N, 6), NaN where no position
+    sd = faces.min(axis=-1)
     per_tick, who = _worst_per_tick(sd)
-    band = grounded | (p[..., 2] - stage.ground_z_m < stage.floor_release_height_m)
+    band = grounded | low
     inner, _ = _worst_per_tick(_box_distance(p, inner_box.min_m, inner_box.max_m, band))
+    face = ""
     if np.isfinite(per_tick).any():
         k = int(np.nanargmin(per_tick))
         min_m, when, drone = float(per_tick[k]), float(t_s[k]), int(who[k])
+        face = _BOX_FACES[int(np.argmin(faces[k, drone]))]
     else:
         min_m, when, drone = float("nan"), float("nan"), -1
-    return FenceResult(min_m, when, drone, per_tick, who, inner, _below(t_s, per_tick, 0.0, who))
+    return FenceResult(min_m, when, drone, per_tick, who, inner, _below(t_s, per_tick, 0.0, who), face)
 
 
 def tracking(t_s: np.ndarray, positions_m: np.ndarray, desired_m: np.ndarray,
@@ -710,6 +814,7 @@ def analyze(log: FlightLog) -> RunAnalysis:
         if hard:
             reasons.append(f"the run logged {len(hard)} hard violation event(s), first at {when(hard[0].t_s)}: "
                            f"{hard[0].message or hard[0].kind.name}")
+        reasons += _bound_reasons(trk, sol, log.n_ticks, stage, names, when)
         verdict = VERDICT_VIOLATED if reasons else VERDICT_CLEAR
         no_pos = ~np.all(np.isfinite(pos), axis=-1)
         if no_pos.any():
@@ -761,8 +866,29 @@ def analyze(log: FlightLog) -> RunAnalysis:
         fence_box_m=(tuple(g.min_m), tuple(g.max_m)), inner_box_m=(tuple(inner.min_m), tuple(inner.max_m)),
         music_bpm=None if music is None else music.bpm, _music=music, flown=flown, flown_reasons=flown_reasons,
         missing_s=[(float(a), float(b)) for a, b in missing], landings=ends,
-        parts=list(getattr(log, "parts", []) or []),
+        parts=list(getattr(log, "parts", []) or []), tracking_limit_m=float(stage.tracking_limit_m),
+        max_late_tick_share=float(stage.max_late_tick_share),
     )
+
+
+def _bound_reasons(trk: TrackingResult, sol: SolveTimeResult, n_ticks: int, stage: Any, names, when) -> list[str]:
+    """The stage's bounds on the run itself: tracking (``Stage.tracking_limit_m``) and late ticks
+    (``Stage.max_late_tick_share``), each with the figure, the bound and by how much it was missed."""
+    from showctl.runtime.verdict import late_ticks_reason
+
+    out = []
+    limit = stage.tracking_limit_m
+    mx = np.asarray(trk.max_m, dtype=float)
+    worse = [int(i) for i in np.argsort(-np.nan_to_num(mx, nan=-np.inf)) if math.isfinite(mx[i]) and mx[i] > limit]
+    if worse:
+        listed = ", ".join(f"{names[i]} {mx[i]:.2f} m at {when(float(trk.max_t_s[i]))}" for i in worse[:5])
+        more = f" and {len(worse) - 5} more" if len(worse) > 5 else ""
+        out.append(f"tracking error over the stage's bound {limit:.2f} m by {mx[worse[0]] - limit:.2f} m: "
+                   f"{listed}{more}")
+    late = late_ticks_reason(sol.n_tick_deadline_misses, n_ticks, stage.max_late_tick_share)
+    if late:
+        out.append(f"{late} (deadline {sol.deadline_s * 1e3:g} ms)")
+    return out
 
 
 def _span(a: float, b: float) -> str:
@@ -801,8 +927,10 @@ def _flown(log, pos, trk, sep, fen, stage, mode) -> tuple[bool, list[str]]:
                    fence_excursion_drone=names[fen.drone] if math.isfinite(fen.min_m) and fen.min_m < 0 else None,
                    tracking_max_m=np.nan_to_num(np.asarray(trk.max_m, dtype=float)).tolist(),
                    max_height_m=np.where(np.isfinite(height), height, np.nan).tolist(),
-                   tracking_limit_m=stage.tracking_limit_m)
-    v = flight_verdict(s, [n for n, d in zip(names, down) if d], lost, released, (), stopped)
+                   tracking_limit_m=stage.tracking_limit_m, ticks=int(log.n_ticks),
+                   deadline_misses=int(np.count_nonzero(log.deadline_missed)))
+    v = flight_verdict(s, [n for n, d in zip(names, down) if d], lost, released, (), stopped,
+                       max_late_tick_share=stage.max_late_tick_share)
     reasons = list(v.reasons)
     if log.truncated or getattr(log, "missing_s", None):
         reasons.append("the log is incomplete: the missing part was not judged")
@@ -810,9 +938,9 @@ def _flown(log, pos, trk, sep, fen, stage, mode) -> tuple[bool, list[str]]:
 
 
 __all__ = [
-    "ACTIVE_FLAGS", "ActivityResult", "FenceResult", "Interval", "Landing", "LocalizationResult", "RunAnalysis",
+    "ACTIVE_FLAGS", "ActivityResult", "EventGroup", "FenceResult", "Interval", "Landing", "LocalizationResult", "RunAnalysis",
     "SeparationResult", "SolveTimeResult", "TrackingResult", "VERDICT_CLEAR", "VERDICT_INCOMPLETE", "VERDICT_NO_DATA",
-    "VERDICT_VIOLATED", "analyze", "constraint_activity", "deadline_from_config", "fence",
+    "VERDICT_VIOLATED", "analyze", "constraint_activity", "deadline_from_config", "event_groups", "fence",
     "judged_positions", "landings", "localization", "min_pairwise_distance", "runs", "separation", "solve_times",
     "tracking",
 ]

@@ -16,6 +16,7 @@ from showctl import __version__
 from showctl.report import plots
 from showctl.report.analysis import VERDICT_CLEAR, VERDICT_NO_DATA, RunAnalysis
 from showctl.report.compare import Comparison
+from showctl.report.terminal import bounds_line, fence_finding
 from showctl.ui.text import html as escape
 
 MAX_EVENT_ROWS = 500
@@ -43,6 +44,7 @@ figcaption{color:#5a6270;font-size:.85em;margin-top:4px}
 .grid{display:grid;grid-template-columns:repeat(auto-fit,minmax(200px,1fr));gap:10px}
 .card{background:#fff;border:1px solid #d9dde3;border-radius:6px;padding:10px}
 .card .v{font-size:1.35em;font-weight:600} .card .k{color:#5a6270;font-size:.85em}
+.card.bad{border:2px solid #c92a2a;background:#fde8e8} .card.warn{border:2px solid #e8a200;background:#fff4db}
 footer{color:#8a919c;font-size:.8em;margin:30px 0 10px}
 """
 
@@ -75,46 +77,72 @@ def _table(head: Sequence[str], rows: Sequence[Sequence[str]], num_cols: Sequenc
 def _verdict(r: RunAnalysis) -> str:
     cls = {VERDICT_CLEAR: "clear", VERDICT_NO_DATA: "nodata"}.get(r.verdict, "violated")
     head = {VERDICT_CLEAR: "CLEAR", VERDICT_NO_DATA: "NO DATA", "incomplete": "INCOMPLETE"}.get(r.verdict, "VIOLATED")
-    body = (f"minimum separation {_f(r.separation.min_m)} m ≥ {r.min_separation_m:g} m and no drone outside the "
-            f"outer fence (closest {_f(r.fence.min_m)} m inside)") if r.is_clear else \
+    body = (f"minimum separation {_f(r.separation.min_m)} m ≥ {r.min_separation_m:g} m, no drone outside the "
+            f"outer fence, {escape(bounds_line(r))}") if r.is_clear else \
         "<br>".join(escape(x) for x in r.verdict_reasons)
     flown = "FLOWN" if r.flown else "NOT FLOWN: " + "; ".join(escape(x) for x in r.flown_reasons)
     return f'<div class="verdict {cls}"><b>{head}</b> — {body}<br><b>{flown}</b></div>'
 
 
 def _cards(r: RunAnalysis) -> str:
+    """The key figures as cards; a card is marked where it fails a bound (bad) or is inside a margin (warn)."""
     s, sol = r.separation, r.solve
     share = r.localization.share_localized
     worst_loc = float(np.nanmin(share)) if np.isfinite(share).any() else float("nan")
     fb = sum(v for k, v in r.status_counts.items() if k.startswith("FALLBACK"))
+    mx = np.asarray(r.tracking.max_m, dtype=float)
+    w = int(np.nanargmax(mx)) if np.isfinite(mx).any() else -1
+    fence_where, fence_style = fence_finding(r)
+    late = r.late_tick_share
+    sep_cls = ("bad" if s.min_m < r.min_separation_m else "warn" if s.min_m < r.d_safe_m else "") \
+        if math.isfinite(s.min_m) else ""
     items = [
         ("minimum separation", f"{_f(s.min_m)} m",
          f"{escape(r.name(s.drones[0]))}–{escape(r.name(s.drones[1]))} at {escape(r.when(s.t_s))}"
-         if s.tick_index >= 0 else "—"),
-        ("closest to outer fence", f"{_f(r.fence.min_m)} m",
-         f"{escape(r.name(r.fence.drone))} at {escape(r.when(r.fence.t_s))}" if r.fence.drone >= 0 else "—"),
-        ("tracking RMS, worst drone", f"{_f(float(np.nanmax(r.tracking.rms_m)) if np.isfinite(r.tracking.rms_m).any() else float('nan'))} m", ""),
+         if s.tick_index >= 0 else "—", sep_cls),
+        ("closest to outer fence", f"{_f(r.fence.min_m)} m", escape(fence_where),
+         {"red": "bad", "yellow": "warn"}.get(fence_style or "", "")),
+        ("tracking max / bound", f"{_f(mx[w] if w >= 0 else float('nan'))} / {_f(r.tracking_limit_m)} m",
+         f"{escape(r.name(w))} at {escape(r.when(float(r.tracking.max_t_s[w])))}" if w >= 0 else "—",
+         "bad" if w >= 0 and mx[w] > r.tracking_limit_m else ""),
+        ("late ticks / bound", f"{_f(late * 100, 1)} / {_f(r.max_late_tick_share * 100, 1)} %",
+         f"{sol.n_tick_deadline_misses} of {r.n_ticks} ticks after the "
+         f"{sol.deadline_s * 1e3:g} ms deadline",
+         "bad" if math.isfinite(late) and late > r.max_late_tick_share else ""),
         ("LP solve p99 / max", f"{_f(sol.p99_s * 1e3, 2)} / {_f(sol.max_s * 1e3, 2)} ms",
-         f"{sol.n_over_deadline} over the {sol.deadline_s * 1e3:g} ms deadline"),
-        ("localized, worst drone", f"{_f(worst_loc * 100, 1)} %", f"{len(r.localization.losses)} losses"),
-        ("LP fallbacks", str(fb), f"{len(r.safety_events)} safety events"),
+         f"{sol.n_over_deadline} over the {sol.deadline_s * 1e3:g} ms deadline", ""),
+        ("localized, worst drone", f"{_f(worst_loc * 100, 1)} %", f"{len(r.localization.losses)} losses", ""),
+        ("LP fallbacks", str(fb), f"{len(r.safety_events)} safety events", ""),
     ]
     return '<div class="grid">' + "".join(
-        f'<div class="card"><div class="k">{escape(k)}</div><div class="v">{v}</div><div class="k">{sub}</div></div>'
-        for k, v, sub in items) + "</div>"
+        f'<div class="card{" " + cls if cls else ""}"><div class="k">{escape(k)}</div><div class="v">{v}</div>'
+        f'<div class="k">{sub}</div></div>'
+        for k, v, sub, cls in items) + "</div>"
+
+
+def _values(lo: float, hi: float) -> str:
+    if not math.isfinite(lo):
+        return "—"
+    return _f(lo) if lo == hi else f"{_f(lo)}–{_f(hi)}"
 
 
 def _events_table(r: RunAnalysis) -> str:
+    """The safety events grouped by drone and kind (the fleet's first, then drone by drone)."""
     ev = r.safety_events
     if not ev:
         return "<p>No safety events were logged.</p>"
     rows, classes = [], []
-    for e in ev[:MAX_EVENT_ROWS]:
-        rows.append([escape(r.when(e.t_s)), escape(e.kind.name), escape(", ".join(r.name(i) for i in e.drones)),
-                     _f(e.value), _f(e.limit), escape(e.message)])
-        classes.append("bad" if e.kind.name in ("SEPARATION_VIOLATION", "FENCE_VIOLATION") else "")
-    more = f"<p>… and {len(ev) - MAX_EVENT_ROWS} more (see <code>--json</code>).</p>" if len(ev) > MAX_EVENT_ROWS else ""
-    return _table(["time", "kind", "drones", "value", "limit", "message"], rows, (3, 4), classes) + more
+    groups = r.event_groups
+    for g in groups[:MAX_EVENT_ROWS]:
+        rows.append([escape(", ".join(r.name(i) for i in g.drones)) if g.drones else "(fleet)", escape(g.kind.name),
+                     str(g.count), escape(r.when(g.first_s)), escape(r.when(g.last_s)) if g.count > 1 else "",
+                     _values(g.value_min, g.value_max), _f(g.limit), escape(g.message)])
+        classes.append("bad" if g.kind.name in ("SEPARATION_VIOLATION", "FENCE_VIOLATION") else "")
+    more = (f"<p>… and {len(groups) - MAX_EVENT_ROWS} more groups (see <code>--json</code>).</p>"
+            if len(groups) > MAX_EVENT_ROWS else "")
+    lead = f"<p>{len(ev)} events in {len(groups)} groups by drone and kind; every event is in <code>--json</code>.</p>"
+    return lead + _table(["drones", "kind", "count", "first", "last", "values", "limit", "first message"],
+                         rows, (2, 5, 6), classes) + more
 
 
 def _intervals_table(r: RunAnalysis) -> str:

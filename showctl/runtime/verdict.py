@@ -6,6 +6,8 @@
 - no drone was lost (no link) or released from showctl (its autopilot left the guided mode);
 - the hard limits held (minimum separation, outer fence);
 - every drone tracked its trajectory within the stage's tracking bound (``Stage.tracking_limit_m``);
+- the control loop kept time: at most the stage's share of ticks finished late
+  (``Stage.max_late_tick_share``, 1 % by default);
 - every drone ended on the ground, and every vehicle showctl armed ended disarmed.
 
 Pure: the figures come in, the verdict goes out.
@@ -18,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from showctl.runtime.summary import RunSummary
+from showctl.stage import DEFAULT_MAX_LATE_TICK_SHARE
 
 LIFTOFF_HEIGHT_M = 0.3
 """A drone that never rose this far above the ground did not fly its show."""
@@ -44,9 +47,24 @@ def _names(names: Sequence[str], limit: int = 6) -> str:
     return ", ".join(names[:limit]) + more
 
 
+def late_ticks_reason(n_late: int, n_ticks: int, max_share: float) -> str:
+    """The reason a run fails the late-tick bound, "" when it does not.
+
+    Args:
+        n_late: control ticks that finished after their deadline.
+        n_ticks: control ticks in all.
+        max_share: the bound on ``n_late / n_ticks`` (``Stage.max_late_tick_share``).
+    """
+    if n_ticks <= 0 or n_late <= max_share * n_ticks:
+        return ""
+    allowed = math.floor(max_share * n_ticks + 1e-9)
+    return (f"{n_late} of {n_ticks} control ticks late ({100.0 * n_late / n_ticks:.1f} %), over the bound "
+            f"{100.0 * max_share:g} % ({allowed} ticks) by {n_late - allowed}")
+
+
 def flight_verdict(summary: RunSummary, landed: Sequence[str] | None = None, lost: Sequence[str] = (),
                    released: Sequence[str] = (), left_armed: Sequence[str] = (),
-                   stopped: Sequence[str] = ()) -> FlightVerdict:
+                   stopped: Sequence[str] = (), max_late_tick_share: float | None = None) -> FlightVerdict:
     """Judge a run.
 
     Args:
@@ -54,6 +72,8 @@ def flight_verdict(summary: RunSummary, landed: Sequence[str] | None = None, los
         landed: drones on the ground at the end (None: not judged, e.g. a rehearsal cut short).
         lost, released, left_armed, stopped: drones lost to the link, released to their autopilot,
             still armed at the end, emergency-stopped.
+        max_late_tick_share: the stage's bound on ``summary.deadline_misses / summary.ticks``
+            (``Stage.max_late_tick_share``; None = its default, 1 %).
     """
     names = list(summary.drone_names)
     reasons: list[str] = []
@@ -78,6 +98,10 @@ def flight_verdict(summary: RunSummary, landed: Sequence[str] | None = None, los
         worse = [f"{n} {m:.2f} m" for n, m in zip(names, summary.tracking_max_m) if m > limit]
         if worse:
             reasons.append(f"tracked worse than the bound {limit:.2f} m: {_names(worse)}")
+    late = late_ticks_reason(summary.deadline_misses, summary.ticks,
+                             DEFAULT_MAX_LATE_TICK_SHARE if max_late_tick_share is None else max_late_tick_share)
+    if late:
+        reasons.append(late)
     if landed is not None:
         missing = [n for n in names if n not in set(landed) and n not in set(lost) | set(released)]
         if missing:

@@ -43,11 +43,16 @@ def known_show(min_separation_m: float = 0.8) -> CompiledShow:
     )
 
 
-def known_ticks(show: CompiledShow, fence_excursion: bool = False, truth: bool = True) -> list[TickRecord]:
+def known_ticks(show: CompiledShow, fence_excursion: bool = False, truth: bool = True,
+                tracking_off_m: float = 0.0, late_ticks: int = 1, landing: bool = False) -> list[TickRecord]:
     """alpha and bravo close to exactly KNOWN_MIN_M at tick KNOWN_TICK, otherwise farther apart.
 
-    alpha sits at the desired position + 0.1 m in x; bravo at alpha + (0, known_distance_m(k), 0);
-    charlie far away. Localization of bravo lost on ticks 100–119 and 150–154. solve times known.
+    alpha sits at the desired position + 0.1 m in x; bravo at alpha + (0, known_distance_m(k), 0),
+    and bravo's desired position is where it flies (within the tracking bound); charlie far away,
+    ``tracking_off_m`` off its desired position in −x at ticks 60–79 (it flies where the show says).
+    Localization of bravo lost on ticks 100–119 and 150–154. solve times known. ``late_ticks``
+    ticks finish late (tick 10 first, then every third). ``landing``: charlie comes down to
+    touch-down (1 cm above the ground) over the last 40 ticks, as a show's landing does.
     """
     recs = []
     n = show.n_drones
@@ -57,6 +62,12 @@ def known_ticks(show: CompiledShow, fence_excursion: bool = False, truth: bool =
         pose = des.copy()
         pose[0, 0] += 0.1  # alpha tracks 0.1 m off
         pose[1, :3] = pose[0, :3] + np.array([0.0, float(known_distance_m(k)), 0.0])
+        des = des.copy()
+        des[1, :3] = pose[1, :3]  # bravo flies where it is asked to
+        if landing and k >= N_TICKS - 40:
+            des[2, 2] = pose[2, 2] = 2.0 - 1.99 * (k - (N_TICKS - 40) + 1) / 40
+        if 60 <= k < 80:
+            pose[2, 0] -= tracking_off_m
         if fence_excursion and k == 120:
             pose[2, 0] = 10.25  # charlie 0.25 m past x_max
         localized = np.ones(n, dtype=bool)
@@ -78,16 +89,18 @@ def known_ticks(show: CompiledShow, fence_excursion: bool = False, truth: bool =
             desired_pose=des, desired_velocity=np.zeros((n, 4)), command=np.zeros((n, 4)),
             lp_velocity=np.zeros((n, 4)), status=status, active=active, objective=np.zeros(n),
             max_slack=np.zeros(n), n_constraints=np.full(n, 8), solve_time_s=solve,
-            mode=np.full(n, int(DroneMode.SHOW)), nearest_m=np.full(n, 2.0), deadline_missed=(k == 10),
+            mode=np.full(n, int(DroneMode.SHOW)), nearest_m=np.full(n, 2.0),
+            deadline_missed=k >= 10 and (k - 10) % 3 == 0 and (k - 10) // 3 < late_ticks,
         ))
     return recs
 
 
 def write_known_log(path: Path, min_separation_m: float = 0.8, fence_excursion: bool = False,
-                    truth: bool = True) -> Path:
+                    truth: bool = True, **ticks) -> Path:
+    """The constructed run's log; ``ticks``: :func:`known_ticks`' other options."""
     show = known_show(min_separation_m)
     with FlightLogWriter(path, show, {"rate_hz": RATE_HZ}) as w:
-        for rec in known_ticks(show, fence_excursion, truth):
+        for rec in known_ticks(show, fence_excursion, truth, **ticks):
             w.write_tick(rec)
             if rec.tick == 100:
                 w.write_event(Event(t_s=rec.t_s, kind=EventKind.LOCALIZATION_LOST, drones=(1,),
