@@ -91,8 +91,12 @@ def test_the_shipped_schema_is_the_generated_one() -> None:
     assert SHIPPED_SCHEMA.read_text(encoding="utf-8") == schema_text(), \
         "regenerate it: showctl schema -o showctl/data/show.schema.json --overwrite"
     r = CliRunner().invoke(app, ["schema"])
-    assert r.exit_code == 0 and json.loads(r.output) == show_json_schema()
-    jsonschema.Draft202012Validator.check_schema(show_json_schema())
+    assert r.exit_code == 0 and r.output == schema_text()
+
+
+@pytest.mark.slow
+def test_the_schema_is_a_valid_draft_2020_12_schema() -> None:
+    jsonschema.Draft202012Validator.check_schema(show_json_schema())  # the meta-schema check takes seconds
 
 
 @pytest.mark.parametrize("path", SAMPLES, ids=lambda p: p.name)
