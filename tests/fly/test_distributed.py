@@ -18,6 +18,7 @@ import pytest
 from showctl.flightlog import read_log
 from showctl.records import DroneMode
 from tests.fly.conftest import HOP
+from tests.verdicts import only_the_machines
 
 # six real-time processes for ~30 s each: the full command runs them; the quick one keeps the bus,
 # the validator and the agent's refusals (tests/fly/test_zenoh_bus.py)
@@ -43,12 +44,12 @@ def test_five_agents_fly_the_show_over_zenoh(tmp_path):
     p, log, agents = fly(tmp_path)
     out = p.stdout + p.stderr
     # the verdict is honest: exit 0 exactly when FLOWN; six real-time processes on shared cores can
-    # run their ticks late, and then tracking may be the verdict's one reason (never anything else)
+    # run their ticks late, and then late ticks and tracking may be its reasons (never anything else)
     verdict = next((line for line in out.splitlines() if "FLOWN" in line), "")
     assert verdict, out
     assert (p.returncode == 0) == (verdict == "FLOWN"), out + "\n".join(agents.values())
     if p.returncode:
-        assert verdict.startswith("NOT FLOWN: tracked worse") and ";" not in verdict, out
+        assert only_the_machines(verdict), out
     assert "5 agents ready" in out and "landed 5/5" in out
     assert "mutual TLS + access control" in out and "ephemeral keys" in out
     assert "rejected 0; agents rejected 0" in out

@@ -21,6 +21,7 @@ from showctl.flightlog import read_log
 from showctl.records import DroneMode
 
 from .conftest import free_udp_ports
+from tests.verdicts import only_the_machines
 from showctl.virtual.server import VirtualDrones, fleet_yaml
 
 SHOW = Path(__file__).resolve().parents[1] / "fly" / "short_5.yaml"
@@ -42,12 +43,12 @@ def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path) -> None:
         armed = [vd.autopilot(i).armed for i in range(show.n_drones)]
     assert "Traceback" not in r.output
     assert "landed 5/5" in r.output and not any(armed), r.output  # landed = disarmed, seen by the vehicles
-    verdict = r.output[r.output.index("FLOWN") - 4:] if "NOT FLOWN" in r.output else "FLOWN"
+    verdict = next((line.strip() for line in r.output.splitlines() if "FLOWN" in line), "")
     # the verdict is honest: exit 0 exactly when FLOWN; on shared cores late ticks can cost tracking,
     # and then tracking is the only reason given
     assert (r.exit_code == 0) == (verdict == "FLOWN"), r.output
     if r.exit_code:
-        assert verdict.count(";") == 0 and "tracked worse" in verdict, r.output
+        assert only_the_machines(verdict), r.output
     data = read_log(log)
     assert data.t_s[-1] >= show.end_s  # the whole show, by the show clock
     last_mode = data.mode[-1]

@@ -19,6 +19,7 @@ from showctl.records import DroneMode
 from showctl.runtime.conductor import free_port
 from showctl.runtime.zenoh_bus import SYNC_KEY, control_key, open_session, show_prefix, state_key, telemetry_key
 from tests.fly.conftest import HOP
+from tests.verdicts import only_the_machines
 
 pytestmark = pytest.mark.slow
 
@@ -87,11 +88,10 @@ def test_the_show_is_flown_under_attack_and_every_attack_is_counted(tmp_path, ho
     flown = read_log(log)
     if p.returncode != 0:
         # six real-time processes and the attacker on two shared cores: a loop that falls behind
-        # hovers and tracks badly, which fails the honest verdict but is no attack's doing; any
+        # runs late and tracks badly, which fails the honest verdict but is no attack's doing; any
         # other reason fails the test
         verdict = next(line for line in out.splitlines() if "FLOWN" in line)
-        reasons = verdict.split(":", 1)[1].split(";")
-        assert all(r.strip().startswith("tracked worse than the bound") for r in reasons), out
+        assert only_the_machines(verdict), out
         assert any(e.kind.name == "DEADLINE_MISS" for e in flown.events), out
         assert p.returncode == 1, out
     for name, text in agents.items():
