@@ -4,7 +4,9 @@ A flight in real time on two shared cores can run its ticks late, and then track
 verdict must then fail (exit 1, NOT FLOWN with the reason), but the test tests the software, not
 the machine, so those two reasons are allowed. Any other reason fails the test."""
 
-MACHINE_REASONS = ("tracked worse than the bound", "control ticks late")
+import re
+
+MACHINE_REASONS = (re.compile(r"tracked worse than the bound "), re.compile(r"\d+ of \d+ control ticks late "))
 
 
 def reasons(verdict_line: str) -> list[str]:
@@ -16,4 +18,4 @@ def reasons(verdict_line: str) -> list[str]:
 def only_the_machines(verdict_line: str) -> bool:
     """True when every reason the line gives is one a loaded machine can cause."""
     rs = reasons(verdict_line)
-    return bool(rs) and all(r.startswith(MACHINE_REASONS) for r in rs)
+    return bool(rs) and all(any(m.match(r) for m in MACHINE_REASONS) for r in rs)
