@@ -360,6 +360,8 @@ def bench_fly(
                                                               "look-alikes) served by their own process, through a MAVLink "
                                                               "fleet, and give the tick p99 ratio to the simulator's run."),
     as_json: bool = typer.Option(False, "--json", help="With --fleet: the figures as JSON."),
+    io: str = typer.Option("process", "--io", help="With --fleet: where the MAVLink links live, `process` (FLEET.yaml's "
+                                                   "default) or `thread` (in the control process)."),
 ) -> None:
     """The fly control loop in one process at RATE Hz in real time on virtual drones: tick work p99.
 
@@ -383,8 +385,10 @@ def bench_fly(
         from showctl.bench.fly import bench_fly_fleet
 
         work = Path(tempfile.mkdtemp(prefix="showctl-bench-fly-"))
+        if io not in ("process", "thread"):
+            raise fail(ConfigError(f"--io must be process or thread, not {io!r}"))
         r = bench_fly_fleet(show_path, duration_s=duration, rate_hz=rate, backend=backend,
-                            faults="ideal" if faults == "lab" else faults, workdir=work)
+                            faults="ideal" if faults == "lab" else faults, workdir=work, io=io)
         if as_json:
             typer.echo(_json.dumps(r, indent=1))
             return
@@ -393,7 +397,7 @@ def bench_fly(
             typer.echo(f"{row['fleet']:>12}: {row['n_drones']} drones, {row['ticks']} ticks at {rate:g} Hz: tick work p50 "
                        f"{row['tick_p50_ms']:.2f} ms, p99 {row['tick_p99_ms']:.2f} ms, max {row['tick_max_ms']:.2f} ms; "
                        f"deadline misses {row['deadline_misses']}; {row['verdict']}")
-        typer.echo(f"MAVLink / SimFleet tick p99: {r['p99_ratio']:.2f} (target ≤ 1.2); logs in {work}")
+        typer.echo(f"MAVLink ({io}) / SimFleet tick p99: {r['p99_ratio']:.2f} (target ≤ 1.2); logs in {work}")
         return
     show = load_show(show_path)
     cfg = ControllerConfig.from_stage(show.stage, show.profile, dt_s=1.0 / rate)
