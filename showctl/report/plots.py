@@ -18,11 +18,14 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.text import Text
 
 from showctl.names import visible
 from showctl.report.analysis import RunAnalysis
 
 MAX_PATHS = 100
+MAX_NAMED_PATHS = 10
+"""Up to this many drones drawn, the paths' legend names each drone's colour."""
 MAX_PATH_POINTS = 600
 MAX_BARS = 40
 MAX_TIMELINE_COLUMNS = 1500
@@ -47,6 +50,51 @@ def _fig(w: float = 9.0, h: float = 3.6) -> Figure:
     return Figure(figsize=(w, h), layout="constrained")
 
 
+_NOTE_STEP_PT = 14.0
+"""Vertical distance between stacked notes, points (an 8-point line is ~11 points tall)."""
+
+
+def _note(ax, k: int, text: str, xy: tuple[float, float] | None = None, color: str = "black",
+          corner: str = "left", fontsize: float = 8.0):
+    """The k-th note of a stack in the axes' upper corner, with a thin line to ``xy`` (data).
+
+    Notes never overlap each other, the legend (drawn below the axes, :func:`_legend_below`) or the
+    axes' labels: they are stacked ``_NOTE_STEP_PT`` apart from the corner, inside the axes, and
+    grow away from the tick labels (rightwards from the left corner). Drawn with parse_math=False.
+    """
+    from matplotlib.text import OffsetFrom
+
+    left = corner == "left"
+    anchor = OffsetFrom(ax, (0.0 if left else 1.0, 1.0), unit="points")
+    offset = ((6.0 if left else -6.0), -6.0 - _NOTE_STEP_PT * k)
+    props = {} if xy is None else {"arrowprops": dict(arrowstyle="-", color=color, lw=0.6, alpha=0.6,
+                                                      shrinkA=0, shrinkB=3)}
+    a = ax.annotate(text, xy=(0, 0) if xy is None else xy, xycoords="data", xytext=offset, textcoords=anchor,
+                    ha="left" if left else "right", va="top", fontsize=fontsize, color=color, parse_math=False,
+                    annotation_clip=False, bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85),
+                    **props)
+    a.set_in_layout(False)
+    return a
+
+
+def _legend_below(fig: Figure, ax, ncols: int | None = None) -> None:
+    """The axes' legend under the figure (constrained layout makes room): it covers no data and
+    no note. Entries are drawn as written (parse_math=False)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return
+    leg = fig.legend(handles, labels, loc="outside lower center", fontsize=8,
+                     ncols=ncols or min(len(labels), 3), frameon=False)
+    for t in leg.get_texts():
+        t.set_parse_math(False)
+
+
+def _overlapping(texts) -> bool:
+    """True when two of the drawn texts' window extents overlap (the figure laid out first)."""
+    boxes = [Text.get_window_extent(t) for t in texts if t.get_visible() and t.get_text()]
+    return any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+
+
 def _labelled(runs: Sequence[RunAnalysis], labels: Sequence[str] | None) -> list[tuple[str, RunAnalysis]]:
     if labels is None:
         labels = [""] * len(runs) if len(runs) == 1 else [chr(ord("A") + i) for i in range(len(runs))]
@@ -63,17 +111,17 @@ def min_distance(runs: Sequence[RunAnalysis], labels: Sequence[str] | None = Non
         s = r.separation
         if np.isfinite(s.min_m):
             ax.plot([s.t_s], [s.min_m], "o", color=color, ms=5)
-            ax.annotate(f"{s.min_m:.3f} m  {_name(r, s.drones[0])}–{_name(r, s.drones[1])}", (s.t_s, s.min_m),
-                        textcoords="offset points", xytext=(6, -12), fontsize=8, color=color, parse_math=False)
+            _note(ax, len(ax.texts), f"{label + ': ' if label else ''}closest {s.min_m:.3f} m, "
+                  f"{_name(r, s.drones[0])}–{_name(r, s.drones[1])} at {s.t_s:.2f} s", (s.t_s, s.min_m), color)
     r0 = runs[0]
     ax.axhline(r0.min_separation_m, color="tab:red", ls="--", lw=1.2, label=f"min separation {r0.min_separation_m:g} m")
     ax.axhline(r0.d_safe_m, color="tab:orange", ls=":", lw=1.2, label=f"d_safe {r0.d_safe_m:g} m")
     ax.set_xlabel("show time [s]")
     ax.set_ylabel("distance [m]")
     ax.set_title("Closest pair over time")
-    ax.set_ylim(bottom=0)
+    ax.set_ylim(bottom=0, top=ax.get_ylim()[1] * 1.25)  # headroom for the notes
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    _legend_below(fig, ax, 4)
     return fig
 
 
@@ -85,8 +133,9 @@ def fence_distance(runs: Sequence[RunAnalysis], labels: Sequence[str] | None = N
         ax.plot(r.t_s, r.fence.per_tick_m, color=color, lw=1.0, label=f"{label} closest drone to the fence".strip())
         if np.isfinite(r.fence.min_m):
             ax.plot([r.fence.t_s], [r.fence.min_m], "o", color=color, ms=5)
-            ax.annotate(f"{r.fence.min_m:.3f} m  {_name(r, r.fence.drone)}", (r.fence.t_s, r.fence.min_m),
-                        textcoords="offset points", xytext=(6, -12), fontsize=8, color=color, parse_math=False)
+            face = f", {r.fence.face.replace('_', ' ')} face" if r.fence.face else ""
+            _note(ax, len(ax.texts), f"{label + ': ' if label else ''}closest {r.fence.min_m:.3f} m, "
+                  f"{_name(r, r.fence.drone)}{face} at {r.fence.t_s:.2f} s", (r.fence.t_s, r.fence.min_m), color)
     r0 = runs[0]
     ax.axhline(0.0, color="tab:red", ls="--", lw=1.2, label="outer fence")
     if r0.fence_box_m and r0.inner_box_m:
@@ -94,9 +143,11 @@ def fence_distance(runs: Sequence[RunAnalysis], labels: Sequence[str] | None = N
         ax.axhline(margin, color="tab:orange", ls=":", lw=1.2, label=f"inner fence ({margin:g} m in)")
     ax.set_xlabel("show time [s]")
     ax.set_ylabel("signed distance [m] (negative: outside)")
-    ax.set_title("Distance to the geofence")
+    ax.set_title("Distance to the geofence (the ground is not a fence)")
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi + 0.25 * (hi - lo))  # headroom for the notes
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    _legend_below(fig, ax, 4)
     return fig
 
 
@@ -116,10 +167,16 @@ def paths(r: RunAnalysis) -> Figure:
     flown = r.positions_m[ticks][:, drones] if r.n_ticks else np.zeros((0, len(drones), 3))
     desired = r.desired_m[ticks][:, drones] if r.n_ticks else np.zeros((0, len(drones), 3))
     lw = 1.0 if len(drones) <= 10 else 0.5
+    named = len(drones) <= MAX_NAMED_PATHS
+    from matplotlib.lines import Line2D
+
+    colors = []
     for ax, (a, b), name in zip(axes, ((0, 1), (0, 2)), ("top view (x–y)", "side view (x–z)")):
         for k in range(len(drones)):
             line, = ax.plot(flown[:, k, a], flown[:, k, b], lw=lw, alpha=0.85)
             ax.plot(desired[:, k, a], desired[:, k, b], lw=lw * 0.8, ls="--", color=line.get_color(), alpha=0.5)
+            if ax is axes[0]:
+                colors.append(line.get_color())
         if r.fence_box_m:
             lo, hi = r.fence_box_m
             ax.add_patch(Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b], fill=False, ec="tab:red", lw=1.2))
@@ -136,9 +193,25 @@ def paths(r: RunAnalysis) -> Figure:
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(name, fontsize=10)
         ax.grid(alpha=0.3)
+    # the legend: what each line style and mark is, and which colour is which drone (up to 10)
+    handles = [Line2D([], [], color="0.3", lw=1.0, label="flown"),
+               Line2D([], [], color="0.3", lw=0.8, ls="--", alpha=0.6, label="desired"),
+               Line2D([], [], color="tab:red", lw=1.2, label="outer fence"),
+               Line2D([], [], color="tab:orange", lw=0.8, ls=":", label="inner fence (controller's)")]
+    if r.separation.tick_index >= 0:
+        i, j = r.separation.drones
+        handles.append(Line2D([], [], color="black", marker="x", ls="none", ms=7, mew=1.5,
+                              label=f"closest pair {_name(r, i)}–{_name(r, j)} ({r.separation.min_m:.3f} m)"))
+    if named:
+        handles += [Line2D([], [], color=c, lw=2.0, label=_name(r, int(d))) for c, d in zip(colors, drones)]
+    leg = fig.legend(handles=handles, loc="outside lower center", fontsize=8, frameon=False,
+                     ncols=min(len(handles), 5))
+    for t in leg.get_texts():
+        t.set_parse_math(False)
     shown = f"{len(drones)} of {r.n_drones} drones" if len(drones) < r.n_drones else f"{r.n_drones} drones"
-    fig.suptitle(f"Flown (solid) against desired (dashed) paths, {shown}; × closest pair; fence red",
-                 fontsize=10)
+    colours = "one colour per drone" if named else "colours: drones, not named (more than " \
+        f"{MAX_NAMED_PATHS})"
+    fig.suptitle(f"Flown against desired paths, {shown}; {colours}", fontsize=10)
     return fig
 
 
@@ -151,18 +224,24 @@ def _per_drone(ax, r: RunAnalysis, values: Sequence[np.ndarray], names: Sequence
         for k, (v, label) in enumerate(zip(values, names)):
             ax.bar(x + (k - (len(values) - 1) / 2) * width, np.nan_to_num(v), width, label=label)
         ax.set_xticks(x, [_name(r, i) for i in range(n)], rotation=90 if n > 12 else 0, fontsize=7, parse_math=False)
+        labels = ax.get_xticklabels()
+        if n <= 12:  # long names side by side would overlap: turned upright then
+            ax.figure.draw_without_rendering()
+            if _overlapping(labels):
+                for t in labels:
+                    t.set_rotation(90)
     else:
         order = np.argsort(-np.nan_to_num(values[0], nan=-np.inf))
         for v, label in zip(values, names):
             ax.plot(np.arange(n), np.asarray(v)[order], lw=1.2, label=f"{label} (sorted by {names[0]})")
-        for rank in range(min(5, n)):  # name the worst few
+        for rank in range(min(5, n)):  # name the worst few, a stack in the low (right) corner
             i = int(order[rank])
-            ax.annotate(_name(r, i), (rank, float(np.nan_to_num(values[0][i]))), fontsize=7,
-                        textcoords="offset points", xytext=(4, 2 + 8 * rank), parse_math=False)
+            _note(ax, rank, f"{rank + 1}. {_name(r, i)} {float(np.nan_to_num(values[0][i])):.3f}", corner="right",
+                  fontsize=7)
         ax.set_xlabel(f"drones, worst first ({n})")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=8)
+    _legend_below(ax.figure, ax)
 
 
 def tracking(r: RunAnalysis) -> Figure:
@@ -195,7 +274,7 @@ def solve_time_histogram(runs: Sequence[RunAnalysis], labels: Sequence[str] | No
     ax.set_ylabel("solves")
     ax.set_title("LP solve time (all drones, all ticks)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _legend_below(fig, ax, 1)
     return fig
 
 
