@@ -8,6 +8,8 @@ import errno
 import io
 from pathlib import Path
 
+import pytest
+
 from showctl.flightlog import FlightLogWriter, read_log
 from showctl.ui.dashboard import render, status_line
 from tests.fly.conftest import make_session
@@ -39,15 +41,19 @@ class FillingDisk(io.RawIOBase):
         super().close()
 
 
-def _complete_size(show, tmp_path) -> int:
-    writer = FlightLogWriter(tmp_path / "whole.mcap", show, {"kind": "test"}, background=True)
-    make_session(show, writer=writer).run()
-    return (tmp_path / "whole.mcap").stat().st_size
+@pytest.fixture(scope="module")
+def whole(hop_show, tmp_path_factory):
+    """hop_5 flown once with a complete log: (its path, its size in bytes, the FlyResult); the
+    disks below fill half way through a log this size (one flight shared by the module)."""
+    path = tmp_path_factory.mktemp("whole") / "whole.mcap"
+    writer = FlightLogWriter(path, hop_show, {"kind": "test"}, background=True)
+    result = make_session(hop_show, writer=writer).run()
+    return path, path.stat().st_size, result
 
 
-def test_a_full_disk_mid_show_alarms_the_crew_and_fails_the_run_but_not_the_flight(hop_show, tmp_path):
+def test_a_full_disk_mid_show_alarms_the_crew_and_fails_the_run_but_not_the_flight(hop_show, tmp_path, whole):
     path = tmp_path / "full.mcap"
-    capacity = _complete_size(hop_show, tmp_path) // 2  # the disk fills half way through the flight
+    capacity = whole[1] // 2  # the disk fills half way through the flight
     writer = FlightLogWriter(path, hop_show, {"kind": "test"}, stream=FillingDisk(path, capacity), background=True)
     alarms: list[str] = []
 
@@ -79,9 +85,10 @@ def test_a_full_disk_mid_show_alarms_the_crew_and_fails_the_run_but_not_the_flig
     assert got.n_ticks > 0 and got.t_s[-1] <= h.last_t_s + 1e-9
 
 
-def test_an_inline_writer_that_fails_stops_logging_and_says_so(hop_show, tmp_path):
+@pytest.mark.slow  # the background writer's case above is the one fly uses
+def test_an_inline_writer_that_fails_stops_logging_and_says_so(hop_show, tmp_path, whole):
     path = tmp_path / "inline.mcap"
-    capacity = _complete_size(hop_show, tmp_path) // 2
+    capacity = whole[1] // 2
     writer = FlightLogWriter(path, hop_show, {"kind": "test"}, stream=FillingDisk(path, capacity), background=False)
     session = make_session(hop_show, writer=writer)
     result = session.run()
@@ -91,11 +98,10 @@ def test_an_inline_writer_that_fails_stops_logging_and_says_so(hop_show, tmp_pat
     assert result.log_path == path
 
 
-def test_a_complete_log_is_ok(hop_show, tmp_path):
-    writer = FlightLogWriter(tmp_path / "ok.mcap", hop_show, {"kind": "test"}, background=True)
-    result = make_session(hop_show, writer=writer).run()
+def test_a_complete_log_is_ok(whole):
+    path, _, result = whole
     assert result.log_ok and result.ok and result.log_health.ok
-    assert read_log(tmp_path / "ok.mcap").n_ticks == result.summary.ticks
+    assert read_log(path).n_ticks == result.summary.ticks
 
 
 def test_fly_never_writes_over_an_existing_log_or_its_show(tmp_path):
