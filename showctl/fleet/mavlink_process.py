@@ -8,9 +8,11 @@ sockets, the parser, the trackers, MAVLink signing, the heartbeats and the life-
 (it runs an ordinary :class:`~showctl.fleet.mavlink.MavlinkFleet`) — and the control process
 talks to it over one pipe:
 
-- ``read_state`` is one round trip per tick that also brings back the vehicles' status arrays,
-  the released and taking-off flags and the events since the last tick (the runner asks for
-  those right after reading the state, so they are answered from that reply);
+- the child publishes the vehicles' state every ``PUBLISH_PERIOD_S`` (stamps in the machine's
+  monotonic clock, with the vehicles' status arrays, the released and taking-off flags and their
+  events), and ``read_state`` returns the latest snapshot with its stamps in the caller's clock:
+  the tick never waits for the child (a synchronous round trip per tick waited for the child's
+  turn on a loaded machine: tick p50 146 ms at 50 drones, worse than one process);
 - ``send`` is one message, not waited for (an error in the child is raised by the next call);
 - every other method (connect, preflight, modes, arming, landing, waiting for the disarm) is a
   call that the child runs on a thread of its own, so a long one (arming at T − 2 s) never holds
@@ -42,11 +44,12 @@ import numpy as np
 from showctl.errors import FleetError, ShowctlError
 from showctl.fleet.base import Fleet, FleetState
 
-INLINE_OPS = frozenset({"read_tick", "send"})
-"""Run on the child's dispatcher thread, in order (the per-tick path); the rest on threads."""
+PUBLISH_PERIOD_S = 0.01
+"""The child's state snapshots: 100 Hz, so a tick's state is at most 10 ms behind what arrived
+(its stamps are the measurements' own, so the LP's freshness rule sees the true age)."""
 
-CACHE_FRESH_S = 0.2
-"""The status arrays of the last ``read_state`` answer the runner's calls this long after it."""
+SNAPSHOT_ID = -2
+"""The id of a state snapshot on the pipe (replies carry their request's id, ≥ 0)."""
 
 CHILD_SWITCH_INTERVAL_S = 0.001
 """The child's interpreter switch interval: its receive thread parses in long bursts, and a
@@ -100,7 +103,7 @@ def _serve(fleet_file: str, conn) -> None:
                 pass
 
     try:
-        fleet = MavlinkFleet.from_file(fleet_file)
+        fleet = MavlinkFleet.from_file(fleet_file, clock=time.monotonic)  # stamps on the machine's clock
     except BaseException as exc:  # noqa: BLE001 - told to the parent, which raises it
         reply(0, False, _encode_error(exc))
         return
@@ -116,6 +119,23 @@ def _serve(fleet_file: str, conn) -> None:
         except BaseException as exc:  # noqa: BLE001
             reply(rid, False, _encode_error(exc))
 
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.wait(PUBLISH_PERIOD_S):
+            try:
+                now = time.monotonic()
+                snap = (now, fleet.read_state(now), fleet.vehicle_status_arrays(), fleet.released(),
+                        fleet.taking_off(), fleet.poll_events(),
+                        _encode_error(send_error.pop(0)) if send_error else None)
+            except BaseException as exc:  # noqa: BLE001 - a closed fleet at the end
+                if stop.is_set():
+                    return
+                snap = (time.monotonic(), None, None, None, None, [], _encode_error(exc))
+            reply(SNAPSHOT_ID, True, snap)
+
+    publisher = threading.Thread(target=publish, daemon=True, name="mavlink-io-publish")
+    publisher.start()
     try:
         while True:
             try:
@@ -130,21 +150,13 @@ def _serve(fleet_file: str, conn) -> None:
                 except BaseException as exc:  # noqa: BLE001 - raised by the parent's next call
                     send_error.append(exc)
                 continue
-            if op == "read_tick":
-                try:
-                    state = fleet.read_state(*args)
-                    extra = (fleet.vehicle_status_arrays(), fleet.released(), fleet.taking_off(),
-                             fleet.poll_events())
-                    err = _encode_error(send_error.pop(0)) if send_error else None
-                    reply(rid, True, (state, extra, err))
-                except BaseException as exc:  # noqa: BLE001
-                    reply(rid, False, _encode_error(exc))
-                continue
             if op not in methods:
                 reply(rid, False, _encode_error(AttributeError(f"MavlinkFleet has no method {op}")))
                 continue
             threading.Thread(target=run, args=(rid, op, args, kwargs), daemon=True, name=f"mavlink-io-{op}").start()
     finally:
+        stop.set()
+        publisher.join(1.0)
         fleet.close()
         with send_lock:
             try:
@@ -189,8 +201,11 @@ class MavlinkFleetProcess(Fleet):
         self._send_lock = threading.Lock()
         self._closed = False
         self._dead: str | None = None
-        self._cache: tuple[float, Any] | None = None
+        self._snap: tuple | None = None  # (mono_s, state, status arrays, released, taking_off)
+        self._snap_lock = threading.Lock()
         self._events: list[tuple[int, str]] = []
+        self._errors: list[tuple] = []
+        self._offset_s: float | None = None  # caller's clock − monotonic, held within 5 ms
         hello: Future = Future()
         self._pending[0] = hello
         self._rx = threading.Thread(target=self._receive, daemon=True, name="mavlink-io-rx")
@@ -219,6 +234,9 @@ class MavlinkFleetProcess(Fleet):
                 break
             if rid == -1:
                 break
+            if rid == SNAPSHOT_ID:
+                self._take_snapshot(payload)
+                continue
             with self._pending_lock:
                 fut = self._pending.pop(rid, None)
             if fut is not None:
@@ -277,20 +295,38 @@ class MavlinkFleetProcess(Fleet):
         return call
 
     # --- the tick ----------------------------------------------------------------------------
+    def _take_snapshot(self, snap: tuple) -> None:
+        """The receiver thread: keep the child's latest state (events and errors accumulate)."""
+        mono_s, state, status, released, taking_off, events, err = snap
+        with self._snap_lock:
+            if state is not None:
+                self._snap = (mono_s, state, status, released, taking_off)
+            self._events.extend(events)
+            if err is not None:
+                self._errors.append(err)
+
     def read_state(self, t_s: float) -> FleetState:
-        """The vehicles' state by show time ``t_s`` (one round trip); every vehicle without link
-        when the I/O process is gone (never raises in flight)."""
-        try:
-            fut = self._post("read_tick", (float(t_s),))
-            assert fut is not None
-            state, extra, err = self._result(fut, 5.0, "read_state")
-        except FleetError:
-            return self._no_link(t_s)
-        self._cache = (time.monotonic(), extra)
-        self._events.extend(extra[3])
+        """The latest snapshot of the vehicles, stamps in the caller's clock ``t_s`` (never in
+        its future); every vehicle without link when the I/O process is gone (never raises)."""
+        with self._snap_lock:
+            snap = self._snap
+            err = self._errors.pop(0) if self._errors else None
         if err is not None:
             raise _decode_error(*err)
-        return state
+        if self._dead is not None or snap is None:
+            return self._no_link(t_s)
+        state = snap[1]
+        # the caller's clock minus the machine's, held while it stays within 5 ms (a frozen
+        # stamp stays frozen; both run at the same rate)
+        offset = float(t_s) - time.monotonic()
+        if self._offset_s is None or abs(offset - self._offset_s) > 0.005:
+            self._offset_s = offset
+        shift = self._offset_s
+        return FleetState(t_s=float(t_s), pose=state.pose,
+                          pose_stamp_s=np.minimum(state.pose_stamp_s + shift, t_s), velocity=state.velocity,
+                          velocity_stamp_s=np.minimum(state.velocity_stamp_s + shift, t_s),
+                          true_pose=state.true_pose, true_velocity=state.true_velocity, link_ok=state.link_ok,
+                          battery_frac=state.battery_frac, on_ground=state.on_ground)
 
     def _no_link(self, t_s: float) -> FleetState:
         n = self.n_drones
@@ -305,30 +341,28 @@ class MavlinkFleetProcess(Fleet):
         cmd, m = self.check_commands(commands, mask)
         if self._dead is not None and not self._closed:
             return  # the links are gone with the I/O process: read_state says so, the tick goes on
-        self._post("send", (float(t_s), cmd, m), want=False)
+        # the child's fleet runs on the machine's monotonic clock
+        self._post("send", (time.monotonic(), cmd, m), want=False)
 
-    def _cached(self, k: int, op: str) -> Any:
-        c = self._cache
-        if c is not None and time.monotonic() - c[0] < CACHE_FRESH_S:
-            return c[1][k]
+    def _latest(self, k: int, op: str) -> Any:
+        snap = self._snap
+        if snap is not None and self._dead is None:
+            return snap[k]
         return self._call(op)
 
     def vehicle_status_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self._cached(0, "vehicle_status_arrays")
+        return self._latest(2, "vehicle_status_arrays")
 
     def released(self) -> np.ndarray:
-        return self._cached(1, "released")
+        return self._latest(3, "released")
 
     def taking_off(self) -> np.ndarray:
-        return self._cached(2, "taking_off")
+        return self._latest(4, "taking_off")
 
     def poll_events(self) -> list[tuple[int, str]]:
-        if self._cache is None or time.monotonic() - self._cache[0] >= CACHE_FRESH_S:
-            try:
-                self._events.extend(self._call("poll_events"))
-            except FleetError:
-                pass
-        out, self._events = self._events, []
+        """What happened on the vehicles since the last call (from the child's snapshots)."""
+        with self._snap_lock:
+            out, self._events = self._events, []
         return out
 
     # --- life ----------------------------------------------------------------------------------
