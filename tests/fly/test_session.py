@@ -28,6 +28,7 @@ def test_whole_show_lands_everyone(hop_show, flown_hop):
     assert recs[-1].t_s >= hop_show.end_s
 
 
+@pytest.mark.slow  # 18 s of show closed loop; hold and resume reach the drones in test_actions_from_another_thread...
 def test_hold_then_resume_rejoins_at_a_bounded_speed(short_show):
     rec = Recorder()
     s = make_session(short_show, keys=[(6.0, "h"), (9.0, "r")], on_tick=rec)

@@ -295,6 +295,7 @@ sequence:
 """
 
 
+@pytest.mark.slow  # a real-time flight (20 s): the quick command keeps test_fly_mavlink's, signing's frames are tested above
 def test_a_signed_fleet_flies_a_short_show_on_signed_virtual_drones(drones: VirtualDrones, tmp_path: Path) -> None:
     """`fly --fleet` with FLEET.yaml's `signing:` section: every frame signed with each vehicle's
     own key, both ways; the vehicles refused nothing of the fleet's."""

@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from showctl.choreo import load_show
@@ -13,6 +14,7 @@ from showctl.validate.rehearsal import rehearse
 SHOWS = Path(__file__).resolve().parents[2] / "shows"
 
 
+@pytest.mark.slow  # a whole rehearsal of fig6 (10-16 s); the quick command keeps the seeded-processes one
 def test_rehearsal_of_paper_fig6_finds_positive_delta_d():
     # one run of the 25 s show (about 1000 ticks); the runs' bookkeeping is tested below
     show = load_show(SHOWS / "paper_fig6_safe_distance.yaml")
@@ -46,7 +48,7 @@ def test_validate_rehearse_bad_preset_exit_2():
 # --- issue 15 item 11: the rehearsal is always shown, with a progress bar per rehearsal --------
 # The CLI layer is tested with the simulator replaced (runs in-process with --processes 1): what
 # is checked is what the command prints, not how the simulator flies.
-import pytest  # noqa: E402
+
 
 from showctl.errors import SolverError  # noqa: E402
 from showctl.validate import rehearsal as rehearsal_mod  # noqa: E402
