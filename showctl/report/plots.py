@@ -18,7 +18,6 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
-from matplotlib.text import Text
 
 from showctl.names import visible
 from showctl.report.analysis import RunAnalysis
@@ -89,10 +88,18 @@ def _legend_below(fig: Figure, ax, ncols: int | None = None) -> None:
         t.set_parse_math(False)
 
 
-def _overlapping(texts) -> bool:
-    """True when two of the drawn texts' window extents overlap (the figure laid out first)."""
-    boxes = [Text.get_window_extent(t) for t in texts if t.get_visible() and t.get_text()]
-    return any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+def _fit_side_by_side(ax, labels: Sequence[str], fontsize: float) -> bool:
+    """Whether ``labels`` fit side by side under the axes, one per equal slot (measured as drawn:
+    matplotlib's own text metrics, no drawing; the axes are taken as 85 % of the figure's width)."""
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.textpath import TextToPath
+
+    if not labels:
+        return True
+    font = FontProperties(size=fontsize)
+    widest_pt = max(TextToPath().get_text_width_height_descent(t, font, ismath=False)[0] for t in labels)
+    slot_pt = 0.85 * ax.figure.get_figwidth() * 72.0 / len(labels)
+    return widest_pt + 4.0 <= slot_pt
 
 
 def _labelled(runs: Sequence[RunAnalysis], labels: Sequence[str] | None) -> list[tuple[str, RunAnalysis]]:
@@ -223,13 +230,9 @@ def _per_drone(ax, r: RunAnalysis, values: Sequence[np.ndarray], names: Sequence
         width = 0.8 / len(values)
         for k, (v, label) in enumerate(zip(values, names)):
             ax.bar(x + (k - (len(values) - 1) / 2) * width, np.nan_to_num(v), width, label=label)
-        ax.set_xticks(x, [_name(r, i) for i in range(n)], rotation=90 if n > 12 else 0, fontsize=7, parse_math=False)
-        labels = ax.get_xticklabels()
-        if n <= 12:  # long names side by side would overlap: turned upright then
-            ax.figure.draw_without_rendering()
-            if _overlapping(labels):
-                for t in labels:
-                    t.set_rotation(90)
+        labels = [_name(r, i) for i in range(n)]
+        ax.set_xticks(x, labels, rotation=90 if n > 12 or not _fit_side_by_side(ax, labels, 7.0) else 0,
+                      fontsize=7, parse_math=False)
     else:
         order = np.argsort(-np.nan_to_num(values[0], nan=-np.inf))
         for v, label in zip(values, names):
