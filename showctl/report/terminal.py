@@ -40,9 +40,19 @@ def _table(title: str, *columns: str, right: tuple[str, ...] = ()) -> Table:
 
 
 def natural_width(console: Console, renderables: list[RenderableType]) -> int:
-    """The width at which none of ``renderables`` folds or wraps a line (for a file or a pipe)."""
+    """The width at which no table among ``renderables`` folds a cell (for a file or a pipe), at
+    least 80: a table's numbers stay whole on their line, while the verdict's sentences wrap
+    between words as in a terminal."""
     options = console.options.update_width(100_000)
-    return max([80] + [Measurement.get(console, options, r).maximum for r in renderables])
+    tables: list[RenderableType] = []
+    stack = list(renderables)
+    while stack:
+        item = stack.pop()
+        if isinstance(item, Group):
+            stack.extend(item.renderables)
+        elif isinstance(item, Table):
+            tables.append(item)
+    return max([80] + [Measurement.get(console, options, t).maximum for t in tables])
 
 
 def _pct(share: float) -> str:
