@@ -286,7 +286,7 @@ def test_crazyswarm_export_folder(tmp_path: Path, show_yaml: Path) -> None:
     out = tmp_path / "cs"
     assert runner.invoke(app, ["compile", str(show_yaml), "--export", "crazyswarm", "--export-out", str(out)]).exit_code == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["a.csv", "b.csv"]
+    assert names == ["a.csv", "b.csv", "showctl-export.json"]  # the sidecar: time origin and frame
     (out / "a.csv").write_text("mine")
     _refused(runner.invoke(app, ["compile", str(show_yaml), "--export", "crazyswarm", "--export-out", str(out)]),
              "already holds a.csv")
