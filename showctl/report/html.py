@@ -140,7 +140,8 @@ def _events_table(r: RunAnalysis) -> str:
         classes.append("bad" if g.kind.name in ("SEPARATION_VIOLATION", "FENCE_VIOLATION") else "")
     more = (f"<p>… and {len(groups) - MAX_EVENT_ROWS} more groups (see <code>--json</code>).</p>"
             if len(groups) > MAX_EVENT_ROWS else "")
-    lead = f"<p>{len(ev)} events in {len(groups)} groups by drone and kind; every event is in <code>--json</code>.</p>"
+    lead = (f"<p>{len(ev)} event{'s' * (len(ev) != 1)} in {len(groups)} group{'s' * (len(groups) != 1)} by drone "
+            f"and kind; every event is in <code>--json</code>.</p>")
     return lead + _table(["drones", "kind", "count", "first", "last", "values", "limit", "first message"],
                          rows, (2, 5, 6), classes) + more
 
