@@ -298,7 +298,7 @@ def test_crazyswarm_export_folder(tmp_path: Path, show_yaml: Path) -> None:
     # the default folder, twice
     for expected in ("s_crazyswarm", "s_crazyswarm-1"):
         assert runner.invoke(app, ["compile", str(show_yaml), "--export", "crazyswarm"]).exit_code == 0
-        assert sorted(p.name for p in (tmp_path / expected).iterdir()) == ["a.csv", "b.csv"]
+        assert sorted(p.name for p in (tmp_path / expected).iterdir()) == ["a.csv", "b.csv", "showctl-export.json"]
 
 
 def test_simulate_never_replaces_a_log_silently(tmp_path: Path, show_yaml: Path, monkeypatch) -> None:
