@@ -107,7 +107,10 @@ def test_text_and_the_table_never_read_markup(name: str, style: str) -> None:
     t.add_row(name, name, name, 3)
     t.add_row(*cells(text(name, style), None, None, 4.5))
     out = rendered(t)
-    assert out.count(visible(name)) >= 8
+    # rich trims the whitespace around a title or caption line (NBSP included): the name's
+    # visible core is what must be there, 8 times (a blank name, which the language refuses, has none)
+    core = visible(name).strip()
+    assert not core or out.count(core) >= 8
 
 
 @FAST
