@@ -12,6 +12,7 @@ from showctl.records import Event, EventKind
 from showctl.runtime.fly import LiveTelemetry
 from showctl.ui.dashboard import Dashboard, active_text, render, status_line
 from tests.fly.conftest import Recorder, make_session
+import pytest
 
 
 def test_render_shows_every_column_and_the_event_feed(hop_show, flown_hop):
@@ -38,6 +39,7 @@ def test_status_line_and_active_letters(hop_show, flown_hop):
     assert active_text(1 | 16) == "PG" and active_text(0) == "·"
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_plain_mode_prints_status_lines_and_events_on_a_non_terminal(hop_show):
     buf = io.StringIO()
     console = Console(file=buf, width=200)

@@ -51,6 +51,7 @@ def whole(hop_show, tmp_path_factory):
     return path, path.stat().st_size, result
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_a_full_disk_mid_show_alarms_the_crew_and_fails_the_run_but_not_the_flight(hop_show, tmp_path, whole):
     path = tmp_path / "full.mcap"
     capacity = whole[1] // 2  # the disk fills half way through the flight
@@ -98,6 +99,7 @@ def test_an_inline_writer_that_fails_stops_logging_and_says_so(hop_show, tmp_pat
     assert result.log_path == path
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_a_complete_log_is_ok(whole):
     path, _, result = whole
     assert result.log_ok and result.ok and result.log_health.ok

@@ -56,6 +56,7 @@ def test_hold_then_resume_rejoins_at_a_bounded_speed(short_show):
     assert any(m.startswith("hold") for m in ops) and any(m.startswith("resume") for m in ops)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_land_all_lands_in_place_through_the_controllers(hop_show):
     rec = Recorder()
     s = make_session(hop_show, keys=[(5.0, "l")], on_tick=rec)  # in the hold bar, at 1.2 m
@@ -68,6 +69,7 @@ def test_land_all_lands_in_place_through_the_controllers(hop_show):
     assert np.all(rec.recs[-1].mode == LANDED)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_quit_lands_everyone_then_ends_before_the_show_end(hop_show):
     rec = Recorder()
     s = make_session(hop_show, keys=[(5.0, "q")], on_tick=rec)  # in the hold bar, at 1.2 m
@@ -78,6 +80,7 @@ def test_quit_lands_everyone_then_ends_before_the_show_end(hop_show):
     assert np.all(last.mode == LANDED) and np.all(s.runner.last_state.on_ground)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_per_drone_hold_and_land(hop_show):
     rec = Recorder()
     s = make_session(hop_show, keys=[(6.0, "1h"), (7.0, "3l")], on_tick=rec)
@@ -101,12 +104,14 @@ def test_emergency_stop_needs_confirmation_and_cuts_motors(hop_show):
     assert any("EMERGENCY STOP" in e.message for e in res.events)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_stop_all(hop_show):
     s = make_session(hop_show, keys=[(6.0, "!!")])
     res = s.run()
     assert np.all(s.runner.mode == STOPPED) and len(res.landed) == 5
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_lost_link_is_reported_and_the_others_keep_clear(hop_show):
     rec = Recorder()
     s = make_session(hop_show, on_tick=rec, setup=lambda f: f.stop_responding(2, 6.0, "hover", link_lost=True))
@@ -122,6 +127,7 @@ def test_lost_link_is_reported_and_the_others_keep_clear(hop_show):
     assert np.all(rec.recs[-1].mode[others] == LANDED)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_a_drone_outside_the_outer_fence_is_landed():
     from showctl.scenarios.shows import constant_trajectory, make_show
     from showctl.stage import Geofence, Stage

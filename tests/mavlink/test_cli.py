@@ -10,8 +10,10 @@ from typer.testing import CliRunner
 from showctl.cli import app
 from showctl.fleet.mavlink import MavlinkFleet
 from tests.mavlink.conftest import free_udp_ports, wait_for
+import pytest
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_virtual_drones_command_serves_and_writes_a_fleet_file(tmp_path: Path) -> None:
     port = free_udp_ports(2)
     fleet_path = tmp_path / "FLEET.yaml"

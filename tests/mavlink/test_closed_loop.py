@@ -11,6 +11,7 @@ import numpy as np
 from showctl.control import ControlInputs, ControllerConfig, LPController, SharedStates
 from showctl.platform.profile import load_profile
 from tests.mavlink.conftest import virtual_fleet, wait_for
+import pytest
 
 
 def assert_stale_only_without_telemetry(at_s, fresh, tau, lpn_count, timeout_s: float, rate_hz: float = 20.0) -> None:
@@ -23,6 +24,7 @@ def assert_stale_only_without_telemetry(at_s, fresh, tau, lpn_count, timeout_s: 
         assert arrived < 0.5 * rate_hz * timeout_s, f"stale at {t:.2f} s with {arrived} poses in {timeout_s} s"
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_dropout_over_mavlink_makes_the_lp_hover_that_drone() -> None:
     profile = load_profile("bebop2")
     cfg = ControllerConfig(profile=profile, d_safe_m=1.0, floor_release_height_m=0.0)

@@ -23,10 +23,12 @@ from showctl.records import DroneMode
 from .conftest import free_udp_ports
 from tests.verdicts import only_the_machines
 from showctl.virtual.server import VirtualDrones, fleet_yaml
+import pytest
 
 SHOW = Path(__file__).resolve().parents[1] / "fly" / "short_5.yaml"
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_short_show_flown_in_real_time_over_mavlink(tmp_path: Path) -> None:
     show = load_show(SHOW)
     port = free_udp_ports(show.n_drones)

@@ -84,6 +84,7 @@ def test_connect_reads_speeds_arm_takeoff_hover_land() -> None:
             fleet.armed(i) for i in range(3)), 20.0)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_tilt_fwd_at_a_yaw_moves_the_drone_along_its_nose() -> None:
     yaw = math.pi / 3
     with virtual_fleet(1, initial_yaw_rad=np.array([yaw])) as (vd, fleet):
@@ -106,6 +107,7 @@ def test_tilt_fwd_at_a_yaw_moves_the_drone_along_its_nose() -> None:
         fleet.emergency_stop()
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_velocity_mode_round_trip() -> None:
     with virtual_fleet(2, command_mode="velocity", profile="generic_velocity") as (vd, fleet):
         assert fleet.command_mode == "velocity"
@@ -152,6 +154,7 @@ def test_heartbeat_timeout_marks_link_lost() -> None:
         assert wait_for(lambda: not state(fleet).link_ok.any(), 10.0)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_localization_dropout_freezes_the_pose_stamp_while_telemetry_flows() -> None:
     with virtual_fleet(2) as (vd, fleet):
         ready_to_fly(fleet)
@@ -230,6 +233,7 @@ def test_external_pose_is_forwarded_as_vision_and_owns_the_stamps() -> None:
         assert state(fleet).pose_age_s()[0] > LOCALIZATION_TIMEOUT_S
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_emergency_stop_reaches_every_drone_even_with_a_silent_one() -> None:
     with virtual_fleet(3) as (vd, fleet):
         ready_to_fly(fleet)

@@ -211,6 +211,7 @@ def test_radio_status_passes_unsigned_on_the_flight_link(drones: VirtualDrones) 
         g.close()
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_zero_key_with_timestamp_zero_turns_signing_off_zero_key_otherwise_is_a_key(drones: VirtualDrones) -> None:
     key = vehicle_key(SECRET, 1)
     provision(drones.setup_connections[0], 1, key, timeout_s=5.0)
@@ -241,6 +242,7 @@ def _fleet(vd: VirtualDrones, secret: bytes | None, setup: bool = False) -> Mavl
     return MavlinkFleet(drones, signing_secret=secret)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_a_fleet_with_the_wrong_secret_gets_no_signed_heartbeat(drones: VirtualDrones) -> None:
     for i in range(2):
         provision(drones.setup_connections[i], i + 1, vehicle_key(SECRET, i + 1), timeout_s=5.0)
@@ -254,6 +256,7 @@ def test_a_fleet_with_the_wrong_secret_gets_no_signed_heartbeat(drones: VirtualD
         assert drones.refusal_counts()[i][Refusal.BAD_SIGNATURE] >= 1
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_unsigned_accepted_is_empty_on_keyed_flight_links_and_names_a_drone_flown_on_its_setup_link(
         drones: VirtualDrones) -> None:
     for i in range(2):

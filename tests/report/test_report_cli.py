@@ -75,6 +75,7 @@ def test_truncated_log_still_reports(tmp_path: Path, known_log: Path) -> None:
     assert "truncated" in page.read_text(encoding="utf-8")  # the page says so too
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_an_html_path_with_markup_is_shown_as_written(known_log, tmp_path):
     from typer.testing import CliRunner
 

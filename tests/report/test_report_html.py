@@ -10,6 +10,7 @@ from report_fixtures import write_known_log
 from showctl.flightlog import read_log
 from showctl.report import analyze, compare
 from showctl.report.html import render_html
+import pytest
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 URL_ATTRS = {"src", "href", "srcset", "action", "data", "poster", "background", "xlink:href", "formaction"}
@@ -71,6 +72,7 @@ def test_html_is_self_contained_and_states_the_run(known_log: Path) -> None:
     assert "LOCALIZATION_LOST" in text and "FALLBACK" in text
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_html_comparison(tmp_path: Path, known_log: Path) -> None:
     a = analyze(read_log(known_log))
     b = analyze(read_log(write_known_log(tmp_path / "b.mcap", fence_excursion=True)))

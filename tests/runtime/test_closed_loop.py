@@ -49,6 +49,7 @@ def test_step_of_1m_overshoots_at_most_10pc_and_settles_within_3s():
     assert x[-1] == pytest.approx(1.0, abs=0.05)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_localization_loss_in_lab_hovers_then_returns_at_bounded_speed():
     show = make_show([constant_trajectory([0, 0, 1.5, 0], 14.0)], stage=STAGE)
     runner, _, recs = run(show, [[0, 0, 1.5]], faults="lab", seed=2,
@@ -77,6 +78,7 @@ def _line(x0, x1, speed, z, t_end):
     return Trajectory(np.array([0.0, dur, t_end]), c)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_head_on_at_1mps_keeps_1_75m_and_settles_without_oscillating():
     # two drones 10 m apart fly at each other at 1 m/s each, d_safe 2 m, velocity level, a_max 0.2
     show = make_show([_line(-5, 5, 1.0, 1.5, 20.0), _line(5, -5, 1.0, 1.5, 20.0)], stage=STAGE)
@@ -90,6 +92,7 @@ def test_head_on_at_1mps_keeps_1_75m_and_settles_without_oscillating():
     assert late.max() - late.min() < 0.05
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_takeoff_and_landing_on_homes_with_floor_at_ground():
     homes = np.array([[0, 0, 0.0], [2, 0, 0.0]])
     trajs = []

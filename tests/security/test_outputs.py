@@ -301,6 +301,7 @@ def test_crazyswarm_export_folder(tmp_path: Path, show_yaml: Path) -> None:
         assert sorted(p.name for p in (tmp_path / expected).iterdir()) == ["a.csv", "b.csv", "showctl-export.json"]
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_simulate_never_replaces_a_log_silently(tmp_path: Path, show_yaml: Path, monkeypatch) -> None:
     """Issue 20: `simulate --log EXISTING.mcap` silently overwrote a 3.7 MB log. The default name
     takes a free suffix, so the README's command runs twice."""
