@@ -219,8 +219,8 @@ def _rows_by_key(problem):
     return {int(k): (problem.soft_a[r], problem.soft_b[r]) for r, k in enumerate(keys)}
 
 
-@pytest.mark.parametrize("name", ["swap8", "swap24", "swap100", "lines_crossing", "line_together",
-                                  "failed_in_path", "late_start", "random_goals"])
+@pytest.mark.parametrize("name", ["swap8", "swap24", pytest.param("swap100", marks=pytest.mark.slow), "lines_crossing",
+                                  "line_together", "failed_in_path", "late_start", "random_goals"])
 @pytest.mark.parametrize("controller", ["showctl", "paper"])
 def test_pruning_is_exact_on_the_bench_safety_scenarios(name, controller):
     # defect 2: with and without pruning, the same LP (the same target and box; every row pruning

@@ -175,6 +175,7 @@ def test_a_missed_deadline_reuses_the_command_once_then_hovers(hop_show):
     assert res.ok
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_actions_from_another_thread_reach_every_drone_within_one_tick(hop_show):
     rec = Recorder()
     sent = {}

@@ -45,6 +45,7 @@ def ready_to_fly(fleet) -> None:
     fleet.arm_for_show()
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_connect_reads_speeds_arm_takeoff_hover_land() -> None:
     with virtual_fleet(3, params={"WPNAV_SPEED_UP": 150.0, "WPNAV_SPEED_DN": 70.0}) as (vd, fleet):
         assert fleet.vertical_speeds_mps(1) == (1.5, 0.7)  # read from the vehicle, not the profile

@@ -508,6 +508,7 @@ def test_nav_land_switches_to_land_mode() -> None:
     assert r.ap.custom_mode == ap.LAND
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_rtl_climbs_returns_home_lands_and_disarms() -> None:
     r = Rig("generic_velocity", RTL_ALT=400.0)
     r.airborne_in_guided(2.0)
@@ -533,6 +534,7 @@ def _lose_gcs(r: Rig, **params: float) -> None:
 
 @pytest.mark.parametrize(("enable", "mode"), [(1, ap.RTL), (3, ap.SMART_RTL), (4, ap.SMART_RTL),
                                               (5, ap.LAND), (6, ap.RTL), (7, ap.BRAKE)])
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_gcs_failsafe_action_shows_in_the_mode(enable: int, mode: int) -> None:
     r = Rig("generic_velocity")
     r.airborne_in_guided()
@@ -576,6 +578,7 @@ def test_gcs_failsafe_disabled_by_default() -> None:
     assert r.ap.custom_mode == ap.GUIDED and r.ap.armed
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_gcs_failsafe_does_nothing_in_loiter_with_the_default_fs_options() -> None:
     r = Rig("generic_velocity")
     r.airborne_in_guided()

@@ -130,6 +130,7 @@ def test_before_a_key_everything_is_accepted_setup_signing_on_the_flight_link_to
         g.close()
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_provisioned_over_the_setup_link_the_flight_link_refuses_unsigned_and_wrong_key(drones: VirtualDrones) -> None:
     key = vehicle_key(SECRET, 1)
     provision(drones.setup_connections[0], 1, key, timeout_s=5.0)

@@ -59,6 +59,7 @@ def test_missing_file_exits_2(tmp_path: Path) -> None:
     assert res.exit_code == 2 and isinstance(res.exception, SystemExit)
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_truncated_log_still_reports(tmp_path: Path, known_log: Path) -> None:
     data = known_log.read_bytes()
     cut = tmp_path / "cut.mcap"

@@ -30,6 +30,7 @@ def series(recs, field, drone=0, axis=None):
     return a if axis is None else a[:, axis]
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_hover_stays_within_2cm_for_10s_ideal():
     show = make_show([constant_trajectory([0, 0, 1.5, 0.3], 10.0)], stage=STAGE)
     _, _, recs = run(show, [[0, 0, 1.5]])

@@ -149,6 +149,7 @@ def test_gust_displaces_a_hovering_drone_as_integrated_independently():
     assert np.array_equal(s.true_pose[1], [3.0, 0.0, 1.0, 0.0])  # the other drone is untouched
 
 
+@pytest.mark.slow  # (quick command's budget: the full command runs it)
 def test_random_gusts_push_hovering_drones():
     sp = PRESETS["harsh"].with_overrides({"gusts": {"steady_accel_mps2": (0.0, 0.0)}})
     f = hover_fleet(6, sp, seed=2)
