@@ -231,6 +231,7 @@ class _Judge:
         self.stage = show.stage
         self.acc = SummaryAccumulator(list(show.drone_names), show.stage.min_separation_m, show.stage.d_safe_m)
         self.acc.s.tracking_limit_m = show.stage.tracking_limit_m
+        self.acc.s.max_late_tick_share = show.stage.max_late_tick_share
 
     def add(self, rec: TickRecord, on_ground: np.ndarray, lost: np.ndarray) -> None:
         from showctl.runtime.runner import GROUND_TOLERANCE_M, _outside_box

@@ -467,6 +467,7 @@ class ShowRunner:
         landed = int(np.sum(state.on_ground))
         self.summary = self._summary.finish(time.perf_counter() - wall0, landed, len(self.events))
         self.summary.tracking_limit_m = stage.tracking_limit_m
+        self.summary.max_late_tick_share = stage.max_late_tick_share
 
     def _peer_fault_events(self, t_s: float, faults) -> None:
         """A peer whose shared data is not finite is a localization fault of that peer: one event

@@ -56,6 +56,9 @@ class RunSummary:
     never left the ground did not fly the show."""
     tracking_limit_m: float = float("nan")
     """The stage's tracking bound the verdict judges ``tracking_max_m`` against."""
+    max_late_tick_share: float = float("nan")
+    """The stage's bound on the share of late ticks (``Stage.max_late_tick_share``; NaN: the
+    verdict's default)."""
 
     @property
     def hard_separation_ok(self) -> bool:

@@ -73,7 +73,8 @@ def flight_verdict(summary: RunSummary, landed: Sequence[str] | None = None, los
         lost, released, left_armed, stopped: drones lost to the link, released to their autopilot,
             still armed at the end, emergency-stopped.
         max_late_tick_share: the stage's bound on ``summary.deadline_misses / summary.ticks``
-            (``Stage.max_late_tick_share``; None = its default, 1 %).
+            (``Stage.max_late_tick_share``; None = the summary's, which the runner and the conductor
+            take from the stage, else the default 1 %).
     """
     names = list(summary.drone_names)
     reasons: list[str] = []
@@ -98,8 +99,10 @@ def flight_verdict(summary: RunSummary, landed: Sequence[str] | None = None, los
         worse = [f"{n} {m:.2f} m" for n, m in zip(names, summary.tracking_max_m) if m > limit]
         if worse:
             reasons.append(f"tracked worse than the bound {limit:.2f} m: {_names(worse)}")
-    late = late_ticks_reason(summary.deadline_misses, summary.ticks,
-                             DEFAULT_MAX_LATE_TICK_SHARE if max_late_tick_share is None else max_late_tick_share)
+    if max_late_tick_share is None:  # the run's own stage, else the default
+        share = getattr(summary, "max_late_tick_share", math.nan)
+        max_late_tick_share = share if math.isfinite(share) else DEFAULT_MAX_LATE_TICK_SHARE
+    late = late_ticks_reason(summary.deadline_misses, summary.ticks, max_late_tick_share)
     if late:
         reasons.append(late)
     if landed is not None:

@@ -65,3 +65,15 @@ def test_an_error_message_with_markup_is_shown_as_written() -> None:
 
     r = CliRunner().invoke(app, ["compile", "/nonexistent/[bold]x[/].yaml"])
     assert r.exit_code == 2 and "[bold]x[/].yaml" in r.output, r.output
+
+
+def test_the_late_tick_bound_is_the_runs_own_stage_not_only_the_default() -> None:
+    """The runner and the conductor put the stage's bound in the summary; the verdict judges by it."""
+    from showctl.runtime.summary import RunSummary
+    from showctl.runtime.verdict import flight_verdict
+
+    s = RunSummary(drone_names=["a"], max_height_m=[2.0], tracking_max_m=[0.0], ticks=100, deadline_misses=3)
+    assert any("3 of 100 control ticks late" in r for r in flight_verdict(s, landed=["a"]).reasons)  # 1 % default
+    s.max_late_tick_share = 0.05
+    assert flight_verdict(s, landed=["a"]).flown
+    assert not flight_verdict(s, landed=["a"], max_late_tick_share=0.01).flown  # an explicit bound wins
