@@ -9,7 +9,9 @@ from typing import Optional
 
 import typer
 from rich.console import Console
-from rich.table import Table
+from rich.text import Text
+
+from showctl.ui.text import Table, text
 
 from showctl.cli import app, bench_app, fail
 from showctl.errors import ShowctlError
@@ -189,9 +191,9 @@ def render_summary(show, m, written: list[Path], console: Console | None = None)
     t.add_row("d_safe / min separation", f"{show.stage.d_safe_m:.2f} / {show.stage.min_separation_m:.2f} m", "")
     console.print(t)
     for w in show.warnings:
-        console.print(f"[yellow]warning:[/] {w}", highlight=False)
+        console.print(Text.assemble(("warning:", "yellow"), " ", text(w)))  # names in warnings: as written
     for f in written:
-        console.print(f"wrote {f}", highlight=False)
+        console.print(text(f"wrote {f}"))
 
 
 

@@ -410,7 +410,6 @@ def test_fly_of_a_show_whose_names_are_markup_ends_with_its_summary(tmp_path: Pa
 
 RICH_TABLE_ALLOWED = {
     "cli/bench_lp.py", "cli/bench_safety.py", "cli/bench_security.py", "cli/bench_swarm.py",  # figures only
-    "cli/compile_cmd.py",  # its summary table's title holds the show's name: to move to showctl.ui.text.Table
 }
 
 
@@ -421,3 +420,16 @@ def test_tables_that_show_user_strings_are_the_safe_table() -> None:
     direct = {str(p.relative_to(root)) for p in root.rglob("*.py")
               if re.search(r"^\s*from rich\.table import .*\bTable\b", p.read_text(), re.M)}
     assert direct <= RICH_TABLE_ALLOWED, sorted(direct - RICH_TABLE_ALLOWED)
+
+
+def test_compile_shows_a_show_named_in_markup_as_written(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from showctl.cli import app
+
+    src = (Path(__file__).resolve().parents[2] / "shows" / "intro_5.yaml").read_text()
+    show = tmp_path / "s.yaml"
+    show.write_text(src.replace("show: intro_5", 'show: "[bold]intro[/] $x$"'))
+    r = CliRunner().invoke(app, ["compile", str(show)])
+    assert r.exit_code == 0, r.output
+    assert "[bold]intro[/] $x$" in r.output
