@@ -237,7 +237,7 @@ def merge_flight(conductor: FlightLog, agents: Sequence[FlightLog], absent: Sequ
         if p.role == "agent" and not p.whole and p.status == "read":
             reasons.append(f"{p.drone}'s own log is incomplete ({p.reason})")
     if missing:
-        reasons.append("ticks of some drones are in no log: " + ", ".join(_span(a, b) for a, b in missing[:5]))
+        reasons.append("ticks of some drones are in no log: " + ", ".join(span_text(a, b) for a, b in missing[:5]))
 
     notes = list(conductor.notes)
     for i, a in by_drone.items():
@@ -313,13 +313,15 @@ def _cells_to_ranges(t_s: np.ndarray, missing: np.ndarray, dt_s: float) -> list[
     return out
 
 
-def _span(a: float, b: float) -> str:
+def span_text(a: float, b: float) -> str:
+    """A missing show-time range in words: ``3.25–3.50 s``, ``before 0.00 s``, ``after 12.00 s``,
+    ``all of it`` (the report's words too)."""
     if not math.isfinite(a) and not math.isfinite(b):
-        return "all of the flight"
-    if not math.isfinite(b):
-        return f"after {a:.2f} s"
+        return "all of it"
     if not math.isfinite(a):
         return f"before {b:.2f} s"
+    if not math.isfinite(b):
+        return f"after {a:.2f} s"
     return f"{a:.2f}–{b:.2f} s"
 
 
@@ -370,4 +372,4 @@ def _events(conductor: FlightLog, by_drone: dict[int, FlightLog]) -> list[Event]
     return out
 
 
-__all__ = ["LogPart", "agent_logs_dir", "is_conductor_log", "merge_flight", "read_flight"]
+__all__ = ["LogPart", "agent_logs_dir", "is_conductor_log", "merge_flight", "read_flight", "span_text"]

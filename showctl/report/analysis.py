@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from showctl.flightlog.merge import span_text
 from showctl.flightlog.reader import FlightLog
 from showctl.records import Active, DroneMode, Event, EventKind, LPStatus
 
@@ -828,7 +829,7 @@ def analyze(log: FlightLog) -> RunAnalysis:
     missing = list(getattr(log, "missing_s", []) or [])
     if log.truncated or missing:
         last = when(float(t_s[-1])) if t_s.size else "its start"
-        gaps = "; ".join(_span(a, b) for a, b in missing[:5]) + (f"; {len(missing) - 5} more" if len(missing) > 5 else "")
+        gaps = "; ".join(span_text(a, b) for a, b in missing[:5]) + (f"; {len(missing) - 5} more" if len(missing) > 5 else "")
         merged = bool(getattr(log, "parts", None))
         if merged:  # several logs of one flight: what is missing is said by the merge
             if verdict != VERDICT_CLEAR:  # else the verdict's reason says it
@@ -889,17 +890,6 @@ def _bound_reasons(trk: TrackingResult, sol: SolveTimeResult, n_ticks: int, stag
     if late:
         out.append(f"{late} (deadline {sol.deadline_s * 1e3:g} ms)")
     return out
-
-
-def _span(a: float, b: float) -> str:
-    """A missing show-time range in words: ``3.25–3.50 s``, ``before 0.00 s``, ``after 12.00 s``."""
-    if not math.isfinite(a) and not math.isfinite(b):
-        return "all of it"
-    if not math.isfinite(a):
-        return f"before {b:.2f} s"
-    if not math.isfinite(b):
-        return f"after {a:.2f} s"
-    return f"{a:.2f}–{b:.2f} s"
 
 
 def _flown(log, pos, trk, sep, fen, stage, mode) -> tuple[bool, list[str]]:

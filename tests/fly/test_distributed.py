@@ -18,6 +18,7 @@ import pytest
 from showctl.flightlog import read_log
 from showctl.records import DroneMode
 from tests.fly.conftest import HOP
+from tests.procs import alive as _alive
 from tests.verdicts import only_the_machines
 
 # six real-time processes for ~30 s each: the full command runs them; the quick one keeps the bus,
@@ -106,13 +107,6 @@ def _pids(tmp_path) -> list[int]:
             out.append(int(m.group(1)))
     return out
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_a_killed_conductor_leaves_each_agents_landing_in_its_own_log(tmp_path):

@@ -18,17 +18,11 @@ from showctl.fleet.mavlink_process import MavlinkFleetProcess, open_mavlink_flee
 from showctl.fleet.mavlink import MavlinkFleet
 
 from .conftest import free_udp_ports
+from tests.procs import alive as _alive
 from showctl.virtual.server import VirtualDrones, fleet_yaml
 
 HOMES = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def _wait(pred, timeout_s: float = 10.0) -> bool:
