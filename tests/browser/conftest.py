@@ -13,16 +13,13 @@ import shutil
 import pytest
 
 from tests.browser.cdp import Chromium, session_processes
+from tests.required import required
 
 
 def chromium_binary() -> str:
     binary = os.environ.get("SHOWCTL_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
-    if binary is None:
-        if os.environ.get("SHOWCTL_REQUIRE_BROWSER") == "1":
-            pytest.fail("SHOWCTL_REQUIRE_BROWSER=1 but no Chromium: `apt-get install -y --no-install-recommends "
-                        "chromium` or set $SHOWCTL_CHROMIUM")
-        pytest.skip("no Chromium (`apt-get install chromium`, or $SHOWCTL_CHROMIUM)")
-    return binary
+    return required(binary, "SHOWCTL_REQUIRE_BROWSER", "no Chromium",
+                    "`apt-get install -y --no-install-recommends chromium`, or set $SHOWCTL_CHROMIUM")
 
 
 @pytest.fixture

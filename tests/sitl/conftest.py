@@ -19,6 +19,7 @@ import pytest  # noqa: E402
 from showctl.choreo import load_show  # noqa: E402
 from showctl.fleet.origin import ShowOrigin  # noqa: E402
 from showctl.sitl import SitlFleet, find_sitl_binary  # noqa: E402
+from tests.required import required
 
 REPO = Path(__file__).resolve().parents[2]
 INTRO = REPO / "shows" / "intro_5.yaml"
@@ -29,13 +30,8 @@ TEST_PARAMS = {"FS_GCS_ENABLE": 5.0, "BATT_FS_LOW_ACT": 1.0, "BATT_FS_CRT_ACT": 
 
 
 def sitl_binary() -> Path:
-    binary = find_sitl_binary()
-    if binary is None:
-        if os.environ.get("SHOWCTL_REQUIRE_SITL") == "1":
-            pytest.fail("SHOWCTL_REQUIRE_SITL=1 but no ArduCopter SITL binary: set $ARDUPILOT_SITL "
-                        "or provide ../shared/sitl/arducopter")
-        pytest.skip("no ArduCopter SITL binary ($ARDUPILOT_SITL or ../shared/sitl/arducopter)")
-    return binary
+    return required(find_sitl_binary(), "SHOWCTL_REQUIRE_SITL", "no ArduCopter SITL binary",
+                    "set $ARDUPILOT_SITL or provide ../shared/sitl/arducopter")
 
 
 @pytest.fixture(scope="module")
