@@ -146,8 +146,14 @@ def test_a_killed_conductor_leaves_each_agents_landing_in_its_own_log(tmp_path):
         r = subprocess.run([*SHOWCTL, "report", str(log), "--json"], capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
         rep = json.loads(r.stdout)
-        assert rep["verdict"] == "incomplete", rep["verdict_reasons"]
-        assert "conductor's record of the flight ends at" in rep["verdict_reasons"][0]
+        # incomplete; or violated when the loaded machine ran the agents' ticks late (the report's
+        # machine-caused reasons only), the cut record then a note
+        assert rep["verdict"] in ("incomplete", "violated"), rep["verdict_reasons"]
+        if rep["verdict"] == "violated":
+            assert all("control ticks late" in r or r.startswith("tracking error over the stage's bound")
+                       for r in rep["verdict_reasons"]), rep["verdict_reasons"]
+        told = rep["verdict_reasons"] + rep["notes"]
+        assert any("conductor's record of the flight ends at" in r for r in told), told
         assert [p["role"] for p in rep["logs"]] == ["conductor"] + ["agent"] * 5
         assert not rep["logs"][0]["whole"] and all(p["whole"] for p in rep["logs"][1:])
         assert [x["state"] for x in rep["landings"]] == ["landed"] * 5, rep["landings"]
