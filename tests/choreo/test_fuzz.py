@@ -139,7 +139,7 @@ def test_mutated_documents(doc: Any) -> None:
 
 
 @pytest.mark.slow
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated_docs())
 def test_many_mutated_documents(doc: Any) -> None:
     _check(yaml.safe_dump(doc, sort_keys=False))

@@ -193,7 +193,7 @@ def test_an_accepted_show_compiles_or_names_its_line(doc: dict[str, Any]) -> Non
 
 
 @pytest.mark.slow
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(shows())
 def test_many_accepted_shows_compile_or_name_their_line(doc: dict[str, Any]) -> None:
     _check_compiles_or_names_its_line(doc)

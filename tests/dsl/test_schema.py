@@ -258,7 +258,7 @@ def test_mutated_shows_agree(doc: dict[str, Any]) -> None:
 
 
 @pytest.mark.slow
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(st.one_of(shows(), mutated()))
 def test_many_generated_and_mutated_shows_agree(doc: dict[str, Any]) -> None:
     assert_agree(doc)

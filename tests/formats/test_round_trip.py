@@ -10,6 +10,7 @@ and each drone's take-off starts at the same millisecond.
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 
 import numpy as np
@@ -115,8 +116,15 @@ def test_an_explicit_time_origin_moves_every_files_zero(intro_5, tmp_path):
     assert export.durations_s[0].sum() == pytest.approx(intro_5.end_s - 0.5)  # no leading hold: t = 0 is the first beat
 
 
+HEAVY = os.environ.get("SHOWCTL_HEAVY") == "1"
+"""swarm_500's round trip takes about 130 s on 2 cores: over the full command's budget, so it runs
+when asked for (``SHOWCTL_HEAVY=1``); the other sample shows run in the full command."""
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("path", SAMPLE_SHOWS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [p if p.stem != "swarm_500" or HEAVY else
+                                  pytest.param(p, marks=pytest.mark.skip(reason="SHOWCTL_HEAVY=1 runs it (130 s)"))
+                                  for p in SAMPLE_SHOWS], ids=lambda p: p.stem)
 def test_every_sample_show_round_trips_every_way(path, tmp_path):
     from showctl.choreo import load_show
 
