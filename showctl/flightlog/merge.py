@@ -167,7 +167,9 @@ def merge_flight(conductor: FlightLog, agents: Sequence[FlightLog], absent: Sequ
     all_k = [kc, *ka.values()]
     nonempty = [k for k in all_k if k.size]
     if not nonempty:
-        return replace(conductor, config={**conductor.config, "merged_from": _parts_json(conductor, by_drone, absent)})
+        parts = _parts(conductor, by_drone, absent)
+        return replace(conductor, config={**conductor.config, "merged_from": [p.to_json_dict() for p in parts]},
+                       parts=parts)
     grid = np.arange(min(int(k.min()) for k in nonempty), max(int(k.max()) for k in nonempty) + 1, dtype=np.int64)
     t_grid = grid * dt_s
     T = grid.size
@@ -178,7 +180,7 @@ def merge_flight(conductor: FlightLog, agents: Sequence[FlightLog], absent: Sequ
     missing_cell = np.zeros((T, n), dtype=bool)
     deadline = np.zeros(T, dtype=bool)
     if kc.size:
-        np.logical_or.at(deadline, _index(grid, kc), conductor.deadline_missed)
+        np.logical_or.at(deadline, np.searchsorted(grid, kc), conductor.deadline_missed)
     for i in range(n):
         agent = by_drone.get(i)
         # this drone's rows from both sources, its own first where both have a tick
@@ -273,10 +275,6 @@ def _tick_period_s(conductor: FlightLog, agents: list[FlightLog]) -> float:
     return 1.0 / 40.0
 
 
-def _index(grid: np.ndarray, k: np.ndarray) -> np.ndarray:
-    return np.searchsorted(grid, k)
-
-
 def _blank(dtype: np.dtype) -> Any:
     if np.issubdtype(dtype, np.floating):
         return np.nan
@@ -346,10 +344,6 @@ def _parts(conductor: FlightLog, by_drone: dict[int, FlightLog], absent: Sequenc
         else:
             parts.append(LogPart("", "agent", name, math.nan, math.nan, False, "absent", "not given"))
     return parts
-
-
-def _parts_json(conductor, by_drone, absent) -> list[dict]:
-    return [p.to_json_dict() for p in _parts(conductor, by_drone, absent)]
 
 
 def _events(conductor: FlightLog, by_drone: dict[int, FlightLog]) -> list[Event]:

@@ -232,6 +232,7 @@ def landings(t_s: np.ndarray, pos: np.ndarray, mode: np.ndarray, events: list[Ev
     out: list[Landing] = []
     nan_xy = (math.nan, math.nan)
     down_modes = [int(DroneMode.LANDED), int(DroneMode.GROUND)]
+    named = {int(DroneMode.LOST): "lost", int(DroneMode.STOPPED): "stopped", int(DroneMode.RELEASED): "released"}
     for i in range(N):
         z = pos[:, i, 2] - ground_z_m
         known = np.isfinite(z)
@@ -241,7 +242,6 @@ def landings(t_s: np.ndarray, pos: np.ndarray, mode: np.ndarray, events: list[Ev
         last = int(np.flatnonzero(known)[-1])
         m_last = int(mode[last, i])
         flew = bool(np.nanmax(z) > 0.3)
-        named = {int(DroneMode.LOST): "lost", int(DroneMode.STOPPED): "stopped", int(DroneMode.RELEASED): "released"}
         if m_last in named:
             out.append(Landing(i, named[m_last], math.nan, nan_xy, ""))
             continue
